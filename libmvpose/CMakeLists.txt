@@ -10,6 +10,15 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/evaluation.cc
   src/overlay.cc
   src/plot.cc
+  src/preprocess.cc
+  src/carving.cc
+  src/background.cc
+  src/config.cc
+  src/cascade.cc
+  src/exemplar_verifier.cc
+  src/render_verifier.cc
+  src/pipeline.cc
+  src/training.cc
   src/synth/subject.cc
   src/synth/textures.cc
   src/synth/environment.cc
@@ -23,9 +32,11 @@ foreach(src IN LISTS MVPOSE_CANDIDATE_SOURCES)
   endif()
 endforeach()
 set(MVPOSE_MVPOSE_DEPS mvpose::superquadric)
-if(TARGET mvpose_tracking)
-  list(APPEND MVPOSE_MVPOSE_DEPS mvpose::tracking)
-endif()
+foreach(layer exemplar adapt tracking)
+  if(TARGET mvpose_${layer})
+    list(APPEND MVPOSE_MVPOSE_DEPS mvpose::${layer})
+  endif()
+endforeach()
 mvpose_add_library(NAME mvpose
   SOURCES ${MVPOSE_SOURCES}
   PUBLIC_LINK_LIBS ${MVPOSE_MVPOSE_DEPS} opencv_core

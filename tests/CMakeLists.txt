@@ -1,3 +1,5 @@
 add_subdirectory(superquadric)
+add_subdirectory(exemplar)
+add_subdirectory(adapt)
 add_subdirectory(tracking)
 add_subdirectory(mvpose)

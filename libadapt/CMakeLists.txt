@@ -1,0 +1,22 @@
+# libadapt: the contour, texture and penalty objectives with closed-form
+# gradients, stochastic meta-descent and the NLopt baselines, local pose
+# optimisation, frame selection, shape adaptation, texture model
+# (method/adapt.md).
+set(MVPOSE_ADAPT_CANDIDATE_SOURCES
+  src/contour_objective.cc
+  src/penalties.cc
+  src/smd.cc
+  src/local_optimizer.cc
+)
+set(MVPOSE_ADAPT_SOURCES "")
+foreach(src IN LISTS MVPOSE_ADAPT_CANDIDATE_SOURCES)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
+    list(APPEND MVPOSE_ADAPT_SOURCES ${src})
+  endif()
+endforeach()
+if(MVPOSE_ADAPT_SOURCES)
+  mvpose_add_library(NAME adapt
+    SOURCES ${MVPOSE_ADAPT_SOURCES}
+    PUBLIC_LINK_LIBS mvpose::superquadric opencv_core
+    PRIVATE_LINK_LIBS opencv_imgproc ${MVPOSE_NLOPT_TARGET} TBB::tbb)
+endif()
