@@ -2,7 +2,7 @@ find_package(CLI11 REQUIRED)
 set(MVPOSE_CLI_SOURCES main.cc progress.cc cmd_demo.cc)
 set(MVPOSE_CLI_DEFINES "")
 # Subcommands whose source exists are compiled in.
-foreach(cmd synth dataset eval render)
+foreach(cmd synth dataset eval render tree run motion)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_${cmd}.cc)
     list(APPEND MVPOSE_CLI_SOURCES cmd_${cmd}.cc)
     string(TOUPPER ${cmd} CMD)

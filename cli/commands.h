@@ -18,6 +18,9 @@ CLI::App* AddSynthCommand(CLI::App& app, Runner* run);
 CLI::App* AddDatasetCommand(CLI::App& app, Runner* run);
 CLI::App* AddEvalCommand(CLI::App& app, Runner* run);
 CLI::App* AddRenderCommand(CLI::App& app, Runner* run);
+CLI::App* AddTreeCommand(CLI::App& app, Runner* run);
+CLI::App* AddRunCommand(CLI::App& app, Runner* run);
+CLI::App* AddMotionCommand(CLI::App& app, Runner* run);
 
 // Progress messages on stderr ("mvpose: ..."), and an in-place progress bar
 // when stderr is a terminal.

@@ -38,6 +38,15 @@ int main(int argc, char** argv) {
 #ifdef MVPOSE_HAVE_RENDER_COMMAND
   add(&mvpose::cli::AddRenderCommand);
 #endif
+#ifdef MVPOSE_HAVE_TREE_COMMAND
+  add(&mvpose::cli::AddTreeCommand);
+#endif
+#ifdef MVPOSE_HAVE_RUN_COMMAND
+  add(&mvpose::cli::AddRunCommand);
+#endif
+#ifdef MVPOSE_HAVE_MOTION_COMMAND
+  add(&mvpose::cli::AddMotionCommand);
+#endif
 
   try {
     app.parse(argc, argv);

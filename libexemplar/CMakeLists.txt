@@ -12,6 +12,7 @@ set(MVPOSE_EXEMPLAR_CANDIDATE_SOURCES
   src/tree_builder.cc
   src/matcher.cc
   src/pose_selection.cc
+  src/likelihood_training.cc
 )
 set(MVPOSE_EXEMPLAR_SOURCES "")
 foreach(src IN LISTS MVPOSE_EXEMPLAR_CANDIDATE_SOURCES)

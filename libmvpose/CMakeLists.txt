@@ -40,4 +40,4 @@ endforeach()
 mvpose_add_library(NAME mvpose
   SOURCES ${MVPOSE_SOURCES}
   PUBLIC_LINK_LIBS ${MVPOSE_MVPOSE_DEPS} opencv_core
-  PRIVATE_LINK_LIBS opencv_imgproc opencv_imgcodecs opencv_videoio nlohmann_json::nlohmann_json TBB::tbb)
+  PRIVATE_LINK_LIBS opencv_imgproc opencv_imgcodecs opencv_video opencv_videoio nlohmann_json::nlohmann_json TBB::tbb)

@@ -5,3 +5,8 @@
 mvpose_add_executable(NAME mvpose_bench_superquadric
   SOURCES superquadric_bench.cc
   LINK_LIBS mvpose::superquadric benchmark::benchmark benchmark::benchmark_main)
+if(TARGET mvpose_tracking AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tracking_bench.cc)
+  mvpose_add_executable(NAME mvpose_bench_tracking
+    SOURCES tracking_bench.cc
+    LINK_LIBS mvpose::tracking benchmark::benchmark benchmark::benchmark_main)
+endif()

@@ -1,5 +1,5 @@
 if(TARGET mvpose_exemplar)
-  foreach(name features chamfer pose_space exemplar_renderer clustering distributions tree_file tree_builder matcher pose_selection)
+  foreach(name features chamfer pose_space exemplar_renderer clustering distributions tree_file tree_builder matcher pose_selection likelihood_training)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.cc)
       mvpose_add_test(LAYER exemplar NAME ${name}
         SOURCES ${name}_test.cc

@@ -1,5 +1,5 @@
 if(TARGET mvpose_tracking)
-  foreach(name bvh retarget inverse_kinematics procedural_motion)
+  foreach(name bvh retarget inverse_kinematics procedural_motion transition_model list_viterbi kalman prediction)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.cc)
       mvpose_add_test(LAYER tracking NAME ${name}
         SOURCES ${name}_test.cc

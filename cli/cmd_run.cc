@@ -1,0 +1,104 @@
+// `mvpose run`: recover the poses of a dataset.
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <tbb/global_control.h>
+
+#include "commands.h"
+#include "mvpose/dataset.h"
+#include "mvpose/pipeline.h"
+#include "mvpose/sq/body.h"
+
+namespace mvpose::cli {
+
+CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
+  struct Args {
+    std::string dataset;
+    std::string tree;
+    std::string out;
+    std::string mode = "single";
+    std::string config;
+    std::vector<std::string> set;
+    std::string shape;
+    int threads = 0;
+    bool timing = false;
+    int candidates = 0;
+    int first = -1;
+    int frames = -1;
+    bool true_masks = false;
+    bool print_config = false;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* cmd = app.add_subcommand(
+      "run",
+      "Recover the 3D poses of every frame of DATASET: pre-processing, exemplar matching and\n"
+      "pose selection in every view, exemplar-based verification across views, rendering-based\n"
+      "verification, local optimisation of the best hypotheses. Writes one line per frame and\n"
+      "person to POSES.jsonl (docs/datasets.md); `mvpose eval` compares it with ground truth.");
+  cmd->add_option("dataset", a->dataset, "Dataset folder (docs/datasets.md)")->check(CLI::ExistingDirectory);
+  cmd->add_option("--tree", a->tree, "Exemplar tree (`mvpose tree build`); its likelihoods are read from FILE.likelihoods.json")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--out", a->out, "Output poses.jsonl");
+  cmd->add_option("--mode", a->mode, "single: every frame on its own")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"single"}));
+  cmd->add_option("--config", a->config, "Configuration JSON ({\"key\": value, ...})")->check(CLI::ExistingFile);
+  cmd->add_option("--set", a->set, "Override one configuration value, key=value (repeatable)");
+  cmd->add_option("--shape", a->shape, "Body shape JSON (default: the generic model)")->check(CLI::ExistingFile);
+  cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
+  cmd->add_flag("--timing", a->timing, "Print the per-stage time per frame (like Table 6.1)");
+  cmd->add_option("--candidates", a->candidates, "Also write the next K ranked hypotheses")->capture_default_str();
+  cmd->add_option("--first-frame", a->first, "First frame (default: the dataset's)");
+  cmd->add_option("--frames", a->frames, "Number of frames (default: all)");
+  cmd->add_flag("--true-masks", a->true_masks, "Use the dataset's true foreground masks (diagnostics)");
+  cmd->add_flag("--print-config", a->print_config, "Print the configuration (every key with its value) and exit");
+  *run = [a]() {
+    PipelineConfig config;
+    if (!a->config.empty()) {
+      std::ifstream in(a->config);
+      std::stringstream text;
+      text << in.rdbuf();
+      config = PipelineConfig::FromJson(text.str(), a->config);
+    }
+    for (const std::string& kv : a->set) {
+      const auto eq = kv.find('=');
+      if (eq == std::string::npos || eq == 0)
+        throw std::invalid_argument("--set expects key=value, got \"" + kv + "\"");
+      config.Set(kv.substr(0, eq), kv.substr(eq + 1));
+    }
+    if (a->print_config) {
+      std::cout << config.ToJson() << "\n";
+      return 0;
+    }
+    if (a->dataset.empty() || a->tree.empty() || a->out.empty())
+      throw std::invalid_argument("run: DATASET, --tree FILE and --out POSES.jsonl are required");
+    std::unique_ptr<tbb::global_control> threads;
+    if (a->threads > 0)
+      threads = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
+                                                      static_cast<std::size_t>(a->threads));
+    const sq::BodyShape shape = a->shape.empty() ? sq::BodyShape::Generic() : sq::ReadBodyShape(a->shape);
+    const Dataset dataset = Dataset::Open(a->dataset);
+    const RecognitionModel model = RecognitionModel::Load(a->tree, shape);
+    Progress(model.Describe());
+    RunOptions options;
+    options.out = a->out;
+    options.config = config;
+    options.candidates = a->candidates;
+    options.first_frame = a->first;
+    options.num_frames = a->frames;
+    options.use_true_masks = a->true_masks;
+    const RunSummary summary =
+        RunDataset(dataset, model, options, [](int done, int total) { ProgressBar("frames", done, total); });
+    Progress("wrote " + a->out + " (" + std::to_string(summary.people_records) + " person records in " +
+             std::to_string(summary.frames) + " frames)");
+    if (a->timing) std::cout << summary.seconds.ToTable(summary.frames);
+    return 0;
+  };
+  return cmd;
+}
+
+}  // namespace mvpose::cli

@@ -1,0 +1,109 @@
+// 3D candidate pose selection (method/exemplar.md §7): every leaf match is
+// re-scored with the bi-directional chamfer distance (E3), its poses get the
+// posterior (E8) that divides by |Pi_s|, candidates of all views are pooled,
+// ranked, suppressed by the pose distance d_x (u_PosSel) and truncated
+// (K_PosSel).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "mvpose/exemplar/distributions.h"
+#include "mvpose/exemplar/matcher.h"
+#include "mvpose/exemplar/pose_space.h"
+#include "mvpose/exemplar/tree_file.h"
+#include "mvpose/sq/body.h"
+#include "mvpose/sq/kinematics.h"
+
+namespace mvpose::exemplar {
+
+// Lazily computed, cached DTs of the tree's leaf exemplars (for the reverse
+// chamfer term). Thread-safe.
+class LeafDistanceTransforms {
+ public:
+  LeafDistanceTransforms(const ExemplarTree& tree, int orientation_bins, int tolerance_bins,
+                         float truncation, int margin);
+  const OrientedDistanceTransform& Get(std::uint32_t node) const;
+
+ private:
+  const ExemplarTree& tree_;
+  int bins_, tolerance_, margin_;
+  float truncation_;
+  std::uint32_t first_leaf_;
+  mutable std::vector<std::unique_ptr<OrientedDistanceTransform>> cache_;
+  mutable std::unique_ptr<std::once_flag[]> once_;
+};
+
+// Target p(O | s+) (one log-normal over all exemplars) and non-target
+// p(O | s-) per top-level ancestor, with a pooled fallback for ancestors
+// without enough training samples. Stored as "select.target",
+// "select.nontarget", "select.nontarget.top<k>".
+struct SelectionLikelihoods {
+  Density target;
+  Density nontarget_pooled;
+  std::vector<std::optional<Density>> nontarget_by_top;  // index = top-level node
+
+  const Density& NonTarget(int top) const;
+  static bool PresentIn(const DensitySet& set);
+  static SelectionLikelihoods FromDensitySet(const DensitySet& set, int num_top_nodes);
+  void AddTo(DensitySet* set) const;
+};
+
+struct SelectionOptions {
+  float crop_pixels = 10.f;        // reverse-term crop (exemplar.md §4)
+  double nms_distance = 0.0125;    // u_PosSel, metres (d_x)
+  int max_candidates = 30000;      // K_PosSel
+  bool IsValid(std::string* why = nullptr) const;
+};
+
+// A 3D pose candidate of one view: a pose of a matched leaf.
+struct PoseCandidate {
+  std::uint64_t key = 0;   // pose-space key (exemplar frame)
+  std::uint32_t leaf = 0;  // node index
+  int view = 0;
+  int x = 0, y = 0;        // scaled-image pixel of the match (exemplar origin)
+  float chamfer_bi = 0;    // (E3) of the leaf at (x, y)
+  double log_posterior = 0;  // log of (E8)
+};
+
+// Leaf matches of one view -> its pose candidates, with (E3) and (E8).
+// Without likelihoods the score is -chamfer_bi - log |Pi_s| (a documented
+// fallback that keeps the implicit viewpoint selection).
+std::vector<PoseCandidate> ScoreLeafMatches(const ExemplarTree& tree, const ViewFeatures& view,
+                                            int view_index, const std::vector<LeafMatch>& matches,
+                                            const LeafDistanceTransforms& leaf_dts,
+                                            const SelectionLikelihoods* likelihoods,
+                                            const SelectionOptions& options);
+
+// log (E8) of the poses of `leaf` for a bi-directional score; without
+// likelihoods -chamfer_bi - log |Pi_s| (the documented fallback).
+double LeafPoseLogPosterior(const ExemplarTree& tree, std::uint32_t leaf, double chamfer_bi,
+                            const SelectionLikelihoods* likelihoods);
+
+// (E8) in logs: log p(O|s+) - log(p(O|s+) |Pi_s| + p(O|s-) (|Pi| - |Pi_s|)).
+double LogPosePosterior(double log_target, double log_nontarget, double leaf_poses, double all_poses);
+
+// Single-pass NMS on items already sorted by decreasing score: an item is
+// dropped if a kept item's mean location distance (Q10) is below `radius`.
+// `locations[i]` holds the 8 locations of item i. Returns the kept indices
+// (at most max_keep; 0 = no limit).
+std::vector<int> SuppressByPoseDistance(const std::vector<std::array<Eigen::Vector3d, sq::kNumLocations>>& locations,
+                                        double radius, int max_keep);
+
+// Pools the candidates of all views, ranks them by (E8), suppresses by d_x
+// in a world-aligned, root-centred frame and truncates. `embed` maps a
+// candidate to its world-aligned pose with the root at the origin (the
+// caller knows the cameras: exemplar.md §7, "our choice").
+std::vector<PoseCandidate> SelectPoses(std::vector<PoseCandidate> candidates, const sq::BodyShape& shape,
+                                       const std::function<sq::UpperBodyPose(const PoseCandidate&)>& embed,
+                                       const SelectionOptions& options);
+
+}  // namespace mvpose::exemplar

@@ -1,0 +1,298 @@
+#include "mvpose/exemplar/matcher.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include <opencv2/imgproc.hpp>
+#include <tbb/combinable.h>
+#include <tbb/parallel_for.h>
+
+#include "mvpose/exemplar/chamfer.h"
+#include "mvpose/exemplar/tree_builder.h"
+
+namespace mvpose::exemplar {
+namespace {
+
+std::string LevelName(int level, const char* what) {
+  return "match.l" + std::to_string(level) + "." + what;
+}
+
+// log(1 + exp(a)) without overflow.
+double Softplus(double a) { return a > 30 ? a : std::log1p(std::exp(a)); }
+
+struct Evaluation {
+  int level = 1;
+  std::uint32_t node = 0;
+  int x = 0, y = 0;
+  double parent_log_posterior = 0;
+};
+
+struct Traversal {
+  const ExemplarTree& tree;
+  const ViewFeatures& view;
+  const MatchLikelihoods* likelihoods;
+  const MatchOptions& options;
+  std::array<int, kTreeLevels> subsample;
+  std::array<std::vector<int>, kTreeLevels> child_offsets;  // offsets for level l+1 from level l
+  const MatchObserver& observer;
+  double log_tau[kTreeLevels];
+
+  struct Local {
+    std::vector<LeafMatch> matches;
+    std::array<std::int64_t, kTreeLevels> evaluated{};
+    std::array<std::int64_t, kTreeLevels> passed{};
+  };
+
+  void Visit(int level, std::uint32_t node_index, int x, int y, double parent_log_posterior,
+             double rho, Local* local) const {
+    const TreeNode& node = tree.nodes()[node_index];
+    const float o = ChamferUni(tree.points(node), subsample[level - 1], x, y, view.dt);
+    ++local->evaluated[level - 1];
+    double log_post = 0;
+    bool pass;
+    if (likelihoods) {
+      log_post = LogPosterior(level, o, parent_log_posterior, rho, *likelihoods);
+      pass = log_post >= log_tau[level - 1];
+    } else {
+      pass = o <= options.chamfer_fallback[level - 1];
+    }
+    if (observer) observer(level, node_index, x, y, o, log_post);
+    if (!pass) return;
+    ++local->passed[level - 1];
+    if (level >= kTreeLevels) {
+      local->matches.push_back({node_index, x, y, o, log_post});
+      return;
+    }
+    const std::vector<int>& offsets = child_offsets[level - 1];
+    const double child_rho = std::min(
+        0.5, 1.0 / (static_cast<double>(node.num_children) * static_cast<double>(offsets.size() * offsets.size())));
+    for (std::uint32_t c = 0; c < node.num_children; ++c) {
+      for (int dy : offsets) {
+        for (int dx : offsets) {
+          const int cx = x + dx, cy = y + dy;
+          if (!view.edges.roi.contains(cv::Point(cx, cy))) continue;
+          Visit(level + 1, node.first_child + c, cx, cy, log_post, child_rho, local);
+        }
+      }
+    }
+  }
+};
+
+}  // namespace
+
+bool ViewFeatures::LocationAllowed(int x, int y) const {
+  if (!edges.roi.contains(cv::Point(x, y))) return false;
+  if (location_mask.empty()) return true;
+  return location_mask(y - edges.roi.y, x - edges.roi.x) != 0;
+}
+
+ViewFeatures ComputeViewFeatures(const cv::Mat& image, const cv::Mat& foreground,
+                                 const cv::Rect& roi, const FeatureOptions& options) {
+  ViewFeatures v;
+  v.edges = ExtractEdges(image, foreground, roi, options);
+  v.dt = OrientedDistanceTransform::Compute(v.edges, options.orientation_tolerance_bins,
+                                            options.dt_truncation);
+  if (!foreground.empty()) {
+    cv::Mat1b m;
+    cv::compare(foreground, 0, m, cv::CMP_GT);
+    v.location_mask = m;
+  }
+  return v;
+}
+
+bool MatchLikelihoods::PresentIn(const DensitySet& set) {
+  for (int l = 1; l <= kTreeLevels; ++l)
+    if (!set.Find(LevelName(l, "target")) || !set.Find(LevelName(l, "nontarget"))) return false;
+  return set.provenance().count("match.tau") > 0;
+}
+
+MatchLikelihoods MatchLikelihoods::FromDensitySet(const DensitySet& set) {
+  MatchLikelihoods m;
+  for (int l = 1; l <= kTreeLevels; ++l) {
+    m.target[l - 1] = set.Get(LevelName(l, "target"));
+    m.nontarget[l - 1] = set.Get(LevelName(l, "nontarget"));
+  }
+  const auto it = set.provenance().find("match.tau");
+  if (it == set.provenance().end())
+    throw std::runtime_error("likelihoods: the matching thresholds \"match.tau\" are missing");
+  std::istringstream s(it->second);
+  for (int l = 0; l < kTreeLevels; ++l) {
+    if (!(s >> m.tau[l]) || !(m.tau[l] > 0 && m.tau[l] <= 1))
+      throw std::runtime_error("likelihoods: \"match.tau\" must hold 4 thresholds in (0, 1], got \"" +
+                               it->second + "\"");
+  }
+  return m;
+}
+
+void MatchLikelihoods::AddTo(DensitySet* set) const {
+  for (int l = 1; l <= kTreeLevels; ++l) {
+    set->Set(LevelName(l, "target"), target[l - 1]);
+    set->Set(LevelName(l, "nontarget"), nontarget[l - 1]);
+  }
+  std::ostringstream s;
+  s.precision(17);
+  for (int l = 0; l < kTreeLevels; ++l) s << (l ? " " : "") << tau[l];
+  set->provenance()["match.tau"] = s.str();
+}
+
+bool MatchOptions::IsValid(std::string* why) const {
+  auto fail = [&](const std::string& m) {
+    if (why) *why = m;
+    return false;
+  };
+  for (int l = 0; l < kTreeLevels; ++l) {
+    if (grid_steps[l] < 1) return fail("grid_steps must be >= 1");
+    if (l > 0 && grid_steps[l] > grid_steps[l - 1]) return fail("grid_steps must not increase");
+    if (subsample[l] < 0) return fail("subsample must be >= 0 (0 = the tree's)");
+  }
+  if (nms_pixels < 0) return fail("nms_pixels must be >= 0");
+  if (max_leaf_matches < 0) return fail("max_leaf_matches must be >= 0");
+  return true;
+}
+
+std::string MatchStats::ToString() const {
+  std::ostringstream s;
+  s << "root locations " << root_locations << "; evaluated/passed per level:";
+  for (int l = 0; l < kTreeLevels; ++l) s << " " << evaluated[l] << "/" << passed[l];
+  s << "; leaf matches " << leaf_matches_before_nms << " -> " << leaf_matches << " after NMS ("
+    << poses << " poses); " << seconds * 1e3 << " ms";
+  return s.str();
+}
+
+std::vector<cv::Point> RootLocations(const ViewFeatures& view, int grid_step) {
+  std::vector<cv::Point> out;
+  const cv::Rect& r = view.edges.roi;
+  for (int y = r.y; y < r.y + r.height; y += grid_step)
+    for (int x = r.x; x < r.x + r.width; x += grid_step)
+      if (view.LocationAllowed(x, y)) out.emplace_back(x, y);
+  return out;
+}
+
+std::vector<int> ChildOffsets(int step, int child_step) {
+  std::vector<int> out;
+  // Multiples k * child_step with -step / 2 < k * child_step <= step / 2.
+  const int k_min = static_cast<int>(std::floor(-0.5 * step / child_step)) + 1;
+  const int k_max = static_cast<int>(std::floor(0.5 * step / child_step));
+  for (int k = k_min; k <= k_max; ++k) out.push_back(k * child_step);
+  if (out.empty()) out.push_back(0);
+  return out;
+}
+
+std::array<int, kTreeLevels> LevelSubsample(const ExemplarTree& tree, const MatchOptions& options) {
+  std::array<int, kTreeLevels> tree_subsample = {3, 2, 1, 1};
+  try {
+    tree_subsample = BuildOptionsOf(tree).subsample;
+  } catch (const std::exception&) {
+    // A tree without build parameters (hand-made in tests): the defaults.
+  }
+  std::array<int, kTreeLevels> out{};
+  for (int l = 0; l < kTreeLevels; ++l)
+    out[l] = options.subsample[l] > 0 ? options.subsample[l] : tree_subsample[l];
+  return out;
+}
+
+double LogPosterior(int level, float chamfer, double parent_log_posterior, double rho,
+                    const MatchLikelihoods& likelihoods) {
+  const double o = std::max(1e-3, static_cast<double>(chamfer));
+  const double log_ratio =
+      likelihoods.nontarget[level - 1].LogPdf(o) - likelihoods.target[level - 1].LogPdf(o);
+  double log_alpha;
+  if (level == 1) {
+    // (E7): alpha_1 = p(s-)/p(s+) * p(O|s-)/p(O|s+), rho = p(s+_1).
+    log_alpha = std::log1p(-rho) - std::log(rho) + log_ratio;
+  } else {
+    // (E6) with p(O_l | O_{l-1}, .) approximated by p(O_l | .) (exemplar.md
+    // open point 4), p(s-_l | s+_{l-1}) = 1 - rho, p(s-_l | s-_{l-1}) = 1:
+    // alpha_l = p-/p+ * (1 - rho P+_{l-1}) / (rho P+_{l-1}).
+    const double log_rho_p = std::log(rho) + parent_log_posterior;
+    log_alpha = log_ratio + std::log1p(-std::exp(log_rho_p)) - log_rho_p;
+  }
+  return -Softplus(log_alpha);  // (E5) log(1 / (1 + alpha))
+}
+
+std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& view,
+                                 const MatchLikelihoods* likelihoods, const MatchOptions& options,
+                                 MatchStats* stats, const MatchObserver& observer) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::string why;
+  if (!options.IsValid(&why)) throw std::invalid_argument("match options: " + why);
+  if (tree.num_levels() != kTreeLevels)
+    throw std::invalid_argument("MatchView: the tree has " + std::to_string(tree.num_levels()) +
+                                " levels, expected " + std::to_string(kTreeLevels));
+  if (view.dt.empty()) throw std::invalid_argument("MatchView: the view has no distance transform");
+
+  Traversal t{tree, view, likelihoods, options, LevelSubsample(tree, options), {}, observer, {}};
+  for (int l = 0; l < kTreeLevels; ++l) {
+    t.log_tau[l] = likelihoods ? std::log(likelihoods->tau[l]) : 0.0;
+    if (l + 1 < kTreeLevels) t.child_offsets[l] = ChildOffsets(options.grid_steps[l], options.grid_steps[l + 1]);
+  }
+
+  const std::vector<cv::Point> roots = RootLocations(view, options.grid_steps[0]);
+  const auto level1 = tree.level(1);
+  const std::uint32_t first = tree.level_begin(1);
+  const double root_rho = std::min(
+      0.5, roots.empty() ? 1.0 : 1.0 / (static_cast<double>(level1.size()) * static_cast<double>(roots.size())));
+  tbb::combinable<Traversal::Local> locals;
+  const std::size_t pairs = roots.size() * level1.size();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pairs, 8),
+                    [&](const tbb::blocked_range<std::size_t>& r) {
+                      Traversal::Local& local = locals.local();
+                      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+                        const std::size_t node = i % level1.size();
+                        const cv::Point& p = roots[i / level1.size()];
+                        t.Visit(1, first + static_cast<std::uint32_t>(node), p.x, p.y, 0.0,
+                                root_rho, &local);
+                      }
+                    });
+  std::vector<LeafMatch> all;
+  MatchStats st;
+  st.root_locations = static_cast<std::int64_t>(roots.size());
+  locals.combine_each([&](const Traversal::Local& l) {
+    all.insert(all.end(), l.matches.begin(), l.matches.end());
+    for (int k = 0; k < kTreeLevels; ++k) {
+      st.evaluated[k] += l.evaluated[k];
+      st.passed[k] += l.passed[k];
+    }
+  });
+  // Deterministic order: by score, then leaf and location.
+  std::sort(all.begin(), all.end(), [&](const LeafMatch& a, const LeafMatch& b) {
+    if (likelihoods) {
+      if (a.log_posterior != b.log_posterior) return a.log_posterior > b.log_posterior;
+    }
+    if (a.chamfer != b.chamfer) return a.chamfer < b.chamfer;
+    if (a.leaf != b.leaf) return a.leaf < b.leaf;
+    if (a.y != b.y) return a.y < b.y;
+    return a.x < b.x;
+  });
+  st.leaf_matches_before_nms = static_cast<std::int64_t>(all.size());
+  // NMS per leaf: drop a lower-ranked match of the same leaf within
+  // nms_pixels in x and y.
+  std::vector<LeafMatch> kept;
+  std::vector<std::vector<std::uint32_t>> kept_by_leaf;  // indices into kept, per leaf
+  const std::uint32_t leaf_begin = tree.level_begin(kTreeLevels);
+  kept_by_leaf.resize(tree.nodes().size() - leaf_begin);
+  for (const LeafMatch& m : all) {
+    auto& list = kept_by_leaf[m.leaf - leaf_begin];
+    bool suppressed = false;
+    for (std::uint32_t k : list) {
+      if (std::abs(kept[k].x - m.x) <= options.nms_pixels && std::abs(kept[k].y - m.y) <= options.nms_pixels) {
+        suppressed = true;
+        break;
+      }
+    }
+    if (suppressed) continue;
+    list.push_back(static_cast<std::uint32_t>(kept.size()));
+    kept.push_back(m);
+    if (options.max_leaf_matches > 0 && static_cast<int>(kept.size()) >= options.max_leaf_matches) break;
+  }
+  st.leaf_matches = static_cast<std::int64_t>(kept.size());
+  for (const LeafMatch& m : kept) st.poses += tree.nodes()[m.leaf].num_poses;
+  st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (stats) *stats = st;
+  return kept;
+}
+
+}  // namespace mvpose::exemplar

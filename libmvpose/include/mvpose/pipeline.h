@@ -1,0 +1,158 @@
+// The per-frame pose recogniser: pre-processing, hypothesis generation,
+// the verification cascade and local optimisation, wired into one object,
+// and `mvpose run` over a dataset (writes poses.jsonl).
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mvpose/calibration.h"
+#include "mvpose/cascade.h"
+#include "mvpose/dataset.h"
+#include "mvpose/exemplar/features.h"
+#include "mvpose/exemplar/likelihood_training.h"
+#include "mvpose/exemplar/tree_builder.h"
+#include "mvpose/preprocess.h"
+#include "mvpose/records.h"
+
+namespace mvpose {
+
+// Every tunable of the recogniser with the reference defaults
+// (method/overview.md and the stage notes). Readable from a JSON object of
+// "key": value pairs and overridable by Set("key", "value") (`--set`).
+struct PipelineConfig {
+  PreprocessOptions preprocess;
+  exemplar::FeatureOptions features;
+  GeneratorOptions generator;
+  ExemplarVerifierOptions exemplar_verifier;
+  RenderVerifierOptions render_verifier;
+  int optimise_top = 50;          // K_PosVerRdrOpt
+  int optimise_iterations = 80;   // local optimisation
+  double optimise_penalty_weight = 0.5;
+  bool optimise = true;
+
+  // The keys Set() and FromJson() accept, each with its current value.
+  std::map<std::string, std::string> Values() const;
+  // Throws std::invalid_argument naming the key for an unknown key or a
+  // value of the wrong type.
+  void Set(const std::string& key, const std::string& value);
+  std::string ToJson() const;
+  static PipelineConfig FromJson(std::string_view text, std::string_view source);
+};
+
+// The tree with everything learned for it. The likelihoods live beside the
+// tree file: <tree>.likelihoods.json.
+struct RecognitionModel {
+  sq::BodyShape shape;
+  std::shared_ptr<const exemplar::ExemplarTree> tree;
+  std::shared_ptr<const exemplar::PoseSpace> pose_space;
+  exemplar::TreeBuildOptions build;
+  std::shared_ptr<const exemplar::LeafDistanceTransforms> leaf_dts;
+  exemplar::DensitySet likelihoods;
+  std::optional<exemplar::MatchLikelihoods> match;
+  std::optional<exemplar::SelectionLikelihoods> selection;
+  bool has_render_classes = false;
+
+  static std::filesystem::path LikelihoodsPathFor(const std::filesystem::path& tree_file);
+  // Opens the tree (refusing one built for another shape unless allowed)
+  // and its likelihoods if present.
+  static RecognitionModel Load(const std::filesystem::path& tree_file, const sq::BodyShape& shape,
+                               bool allow_other_shape = false);
+  // From an in-memory tree (tests, the demo).
+  static RecognitionModel FromTree(std::shared_ptr<const exemplar::ExemplarTree> tree, const sq::BodyShape& shape);
+  void SetLikelihoods(exemplar::DensitySet set);
+  std::string Describe() const;
+};
+
+struct StageTimings {
+  double preprocess = 0, features = 0, matching_selection = 0, exemplar_verification = 0, rendering = 0,
+         optimisation = 0, total = 0;
+  StageTimings& operator+=(const StageTimings& o);
+  std::string ToTable(int frames) const;  // like the reference's Table 6.1
+};
+
+struct PersonResult {
+  PersonBlob blob;                 // without masks/crops (cleared to save memory)
+  std::vector<Hypothesis> ranked;  // final ranking (best first)
+};
+
+struct FrameResult {
+  int frame = 0;
+  std::vector<PersonResult> people;
+  StageTimings seconds;
+};
+
+// Called after each stage with the stage name and the ranked hypotheses of
+// a person (evaluation of the best-of-top-K curves).
+using StageObserver = std::function<void(const std::string& stage, int person, const std::vector<Hypothesis>&)>;
+
+class Recogniser {
+ public:
+  Recogniser(const RecognitionModel& model, const Calibration& calibration, PipelineConfig config);
+  ~Recogniser();
+
+  void Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames);
+  FrameResult Process(int frame, const std::vector<cv::Mat>& images, const StageObserver& observer = {});
+  // The same from given foreground masks (no background model).
+  FrameResult ProcessWithMasks(int frame, const std::vector<cv::Mat>& images,
+                               const std::vector<cv::Mat>& masks, const StageObserver& observer = {});
+
+  // Pre-processing only (the first half of Process / ProcessWithMasks).
+  FramePreprocessing Preprocess(int frame, const std::vector<cv::Mat>& images);
+  FramePreprocessing PreprocessWithMasks(int frame, const std::vector<cv::Mat>& images,
+                                         const std::vector<cv::Mat>& masks);
+
+  // The PersonViews of a blob (features at the exemplar scale).
+  std::vector<PersonView> MakeViews(const PersonBlob& blob) const;
+  // Runs the cascade on prepared views.
+  std::vector<Hypothesis> RecognisePerson(const PersonFrame& frame, StageTimings* timings,
+                                          const StageObserver& observer, int person) const;
+  PersonFrame MakePersonFrame(int frame, std::vector<PersonView> views, const PersonBlob& blob) const;
+
+  const PipelineConfig& config() const { return config_; }
+  const Preprocessor& preprocessor() const { return *preprocessor_; }
+  RenderVerifier& render_verifier() { return *render_; }
+
+ private:
+  FrameResult Finish(int frame, FramePreprocessing pre, const std::vector<cv::Mat>& images,
+                     const StageObserver& observer);
+
+  const RecognitionModel& model_;
+  Calibration calibration_;
+  PipelineConfig config_;
+  std::unique_ptr<Preprocessor> preprocessor_;
+  std::unique_ptr<ExemplarHypothesisGenerator> generator_;
+  std::unique_ptr<ExemplarVerifier> exemplar_verifier_;
+  std::unique_ptr<RenderVerifier> render_;
+  struct Optimiser;
+  std::unique_ptr<Optimiser> optimiser_;
+};
+
+struct RunOptions {
+  std::filesystem::path out;  // poses.jsonl
+  PipelineConfig config;
+  int candidates = 0;         // --candidates K
+  int first_frame = -1, num_frames = -1;  // -1 = the whole dataset
+  bool use_true_masks = false;  // diagnostics: the dataset's masks instead of background subtraction
+};
+
+struct RunSummary {
+  int frames = 0;
+  int people_records = 0;
+  StageTimings seconds;
+  std::string ToString() const;
+};
+
+RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, const RunOptions& options,
+                      const std::function<void(int done, int total)>& progress = {});
+
+// One output record for a ranked person (pose, position, locations,
+// score; with `candidates` the next K as candidates).
+PersonRecord ToRecord(int id, const sq::BodyShape& shape, const std::vector<Hypothesis>& ranked, int candidates);
+
+}  // namespace mvpose

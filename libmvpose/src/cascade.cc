@@ -1,0 +1,248 @@
+#include "mvpose/cascade.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <tbb/parallel_for.h>
+
+#include "mvpose/exemplar/chamfer.h"
+#include "mvpose/exemplar/exemplar_renderer.h"
+#include "mvpose/sq/metrics.h"
+
+namespace mvpose {
+namespace {
+
+// Closest points of two rays (origin, unit direction); the midpoint, or
+// false for (near) parallel rays or a point behind either origin.
+bool RayMidpoint(const Eigen::Vector3d& o1, const Eigen::Vector3d& d1, const Eigen::Vector3d& o2,
+                 const Eigen::Vector3d& d2, Eigen::Vector3d* mid) {
+  const Eigen::Vector3d w = o1 - o2;
+  const double b = d1.dot(d2), d = d1.dot(w), e = d2.dot(w);
+  const double denom = 1.0 - b * b;
+  if (denom < 1e-9) return false;
+  const double s = (b * e - d) / denom;
+  const double t = (e - b * d) / denom;
+  if (s <= 0 || t <= 0) return false;
+  *mid = 0.5 * ((o1 + s * d1) + (o2 + t * d2));
+  return true;
+}
+
+// Visits the pixels of the segment a-b (Bresenham; every pixel of an
+// x-major line has one per column, of a y-major line one per row).
+template <typename Fn>
+void Bresenham(cv::Point a, cv::Point b, const Fn& fn) {
+  int dx = std::abs(b.x - a.x), sx = a.x < b.x ? 1 : -1;
+  int dy = -std::abs(b.y - a.y), sy = a.y < b.y ? 1 : -1;
+  int err = dx + dy;
+  for (;;) {
+    fn(a.x, a.y);
+    if (a.x == b.x && a.y == b.y) break;
+    const int e2 = 2 * err;
+    if (e2 >= dy) err += dy, a.x += sx;
+    if (e2 <= dx) err += dx, a.y += sy;
+  }
+}
+
+// Clips the segment p0-p1 to a rectangle (Liang-Barsky); false if outside.
+bool ClipSegment(const cv::Rect& r, Eigen::Vector2d* p0, Eigen::Vector2d* p1) {
+  double t0 = 0, t1 = 1;
+  const Eigen::Vector2d d = *p1 - *p0;
+  const double lo[2] = {static_cast<double>(r.x), static_cast<double>(r.y)};
+  const double hi[2] = {static_cast<double>(r.x + r.width - 1), static_cast<double>(r.y + r.height - 1)};
+  for (int k = 0; k < 2; ++k) {
+    const double p[2] = {-d[k], d[k]};
+    const double q[2] = {(*p0)[k] - lo[k], hi[k] - (*p0)[k]};
+    for (int m = 0; m < 2; ++m) {
+      if (p[m] == 0) {
+        if (q[m] < 0) return false;
+        continue;
+      }
+      const double t = q[m] / p[m];
+      if (p[m] < 0) t0 = std::max(t0, t);
+      else t1 = std::min(t1, t);
+    }
+  }
+  if (t0 > t1) return false;
+  const Eigen::Vector2d a = *p0 + t0 * d, b = *p0 + t1 * d;
+  *p0 = a;
+  *p1 = b;
+  return true;
+}
+
+}  // namespace
+
+Eigen::Vector3d PersonView::RayThrough(double x_scaled, double y_scaled) const {
+  return camera->PixelRayDirection(Eigen::Vector2d(x_scaled / scale, y_scaled / scale)).normalized();
+}
+
+bool PersonView::ProjectScaled(const Eigen::Vector3d& X, Eigen::Vector2d* pixel) const {
+  Eigen::Vector2d p;
+  if (!camera->Project(X, &p)) return false;
+  *pixel = scale * p;
+  return true;
+}
+
+void FillLocations(const sq::BodyShape& shape, Hypothesis* hyp) {
+  hyp->locations = sq::PoseBody(shape, hyp->pose).locations;
+}
+
+void RankAndSuppress(std::vector<Hypothesis>* hyps, double nms_distance, int max_keep) {
+  std::stable_sort(hyps->begin(), hyps->end(),
+                   [](const Hypothesis& a, const Hypothesis& b) { return a.log_score > b.log_score; });
+  if (nms_distance <= 0) {
+    if (max_keep > 0 && static_cast<int>(hyps->size()) > max_keep) hyps->resize(static_cast<std::size_t>(max_keep));
+    return;
+  }
+  std::vector<std::array<Eigen::Vector3d, sq::kNumLocations>> loc(hyps->size());
+  for (std::size_t i = 0; i < hyps->size(); ++i) loc[i] = (*hyps)[i].locations;
+  const std::vector<int> kept = exemplar::SuppressByPoseDistance(loc, nms_distance, max_keep);
+  std::vector<Hypothesis> out;
+  out.reserve(kept.size());
+  for (int i : kept) out.push_back(std::move((*hyps)[i]));
+  *hyps = std::move(out);
+}
+
+std::vector<Hypothesis> ExemplarHypothesisGenerator::Generate(const PersonFrame& frame) {
+  if (!frame.tree || !frame.pose_space || !frame.leaf_dts || !frame.shape)
+    throw std::invalid_argument("ExemplarHypothesisGenerator: the frame has no tree, pose space or shape");
+  stats_.assign(frame.views.size(), {});
+  std::vector<exemplar::PoseCandidate> pooled;
+  for (std::size_t v = 0; v < frame.views.size(); ++v) {
+    const exemplar::ViewFeatures& f = frame.views[v].features;
+    const std::vector<exemplar::LeafMatch> matches =
+        exemplar::MatchView(*frame.tree, f, frame.match_likelihoods, options_.match, &stats_[v]);
+    std::vector<exemplar::PoseCandidate> c = exemplar::ScoreLeafMatches(
+        *frame.tree, f, static_cast<int>(v), matches, *frame.leaf_dts, frame.selection_likelihoods,
+        options_.selection);
+    pooled.insert(pooled.end(), c.begin(), c.end());
+  }
+  const auto embed = [&](const exemplar::PoseCandidate& c) {
+    const Eigen::Vector3d ray = frame.views[c.view].RayThrough(c.x, c.y);
+    return exemplar::ExemplarPoseToWorld(frame.pose_space->PoseOf(c.key), ray, Eigen::Vector3d::Zero());
+  };
+  const std::vector<exemplar::PoseCandidate> selected =
+      exemplar::SelectPoses(std::move(pooled), *frame.shape, embed, options_.selection);
+  std::vector<Hypothesis> out(selected.size());
+  tbb::parallel_for(std::size_t{0}, selected.size(), [&](std::size_t i) {
+    const exemplar::PoseCandidate& c = selected[i];
+    Hypothesis& h = out[i];
+    h.pose = embed(c);
+    h.key = c.key;
+    h.leaf = c.leaf;
+    h.source_view = c.view;
+    h.source_pixel = Eigen::Vector2d(c.x, c.y);
+    h.log_selection = c.log_posterior;
+    h.log_score = c.log_posterior;
+  });
+  return out;
+}
+
+void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>* hyps) {
+  if (!frame.tree || !frame.pose_space || !frame.leaf_dts || !frame.shape)
+    throw std::invalid_argument("ExemplarVerifier: the frame has no tree, pose space or shape");
+  const int n_views = static_cast<int>(frame.views.size());
+  if (n_views < 2) throw std::invalid_argument("ExemplarVerifier: at least 2 views are needed");
+  if (options_.max_input > 0 && static_cast<int>(hyps->size()) > options_.max_input)
+    hyps->resize(static_cast<std::size_t>(options_.max_input));
+  // Heading of each view's exemplar frame from its optical axis (mvpose.md
+  // §3 step 1, our reading of Delta psi_ij).
+  std::vector<double> axis_yaw(n_views);
+  for (int v = 0; v < n_views; ++v) axis_yaw[v] = exemplar::ExemplarYaw(frame.views[v].camera->OpticalAxis());
+  std::vector<char> keep(hyps->size(), 0);
+  tbb::parallel_for(std::size_t{0}, hyps->size(), [&](std::size_t idx) {
+    Hypothesis& h = (*hyps)[idx];
+    const int i = h.source_view;
+    if (i < 0 || i >= n_views) return;
+    const PersonView& vi = frame.views[i];
+    const Eigen::Vector3d ci = vi.camera->center();
+    const Eigen::Vector3d di = vi.RayThrough(h.source_pixel.x(), h.source_pixel.y());
+    // Depth interval: within [min_depth, max_depth] and the torso-height band.
+    double lo = options_.min_depth, hi = options_.max_depth;
+    if (std::abs(di.z()) > 1e-9) {
+      double a = (options_.min_torso_height - ci.z()) / di.z();
+      double b = (options_.max_torso_height - ci.z()) / di.z();
+      if (a > b) std::swap(a, b);
+      lo = std::max(lo, a);
+      hi = std::min(hi, b);
+    } else if (ci.z() < options_.min_torso_height || ci.z() > options_.max_torso_height) {
+      return;
+    }
+    if (!(lo < hi)) return;
+    double log_m1 = h.log_selection;  // the source view's own term
+    std::vector<Eigen::Vector3d> origins{ci}, directions{di};
+    for (int j = 0; j < n_views; ++j) {
+      if (j == i) continue;
+      const PersonView& vj = frame.views[j];
+      const std::uint64_t key_j = frame.pose_space->ShiftHeading(h.key, axis_yaw[i] - axis_yaw[j]);
+      const auto leaf_j = frame.tree->FindLeaf(key_j);
+      if (!leaf_j) return;
+      // The visible part of the ray in view j, as a pixel segment.
+      Eigen::Vector2d a, b;
+      double l0 = lo, l1 = hi;
+      const double depth_min = 0.05;
+      auto depth_at = [&](double l) { return vj.camera->Depth(ci + l * di); };
+      if (depth_at(l0) < depth_min && depth_at(l1) < depth_min) return;
+      if (depth_at(l0) < depth_min || depth_at(l1) < depth_min) {
+        // Bisect to the depth_min crossing.
+        double good = depth_at(l0) >= depth_min ? l0 : l1, bad = depth_at(l0) >= depth_min ? l1 : l0;
+        for (int it = 0; it < 50; ++it) {
+          const double m = 0.5 * (good + bad);
+          (depth_at(m) >= depth_min ? good : bad) = m;
+        }
+        (depth_at(l0) >= depth_min ? l1 : l0) = good;
+      }
+      if (!vj.ProjectScaled(ci + l0 * di, &a) || !vj.ProjectScaled(ci + l1 * di, &b)) return;
+      if (!ClipSegment(vj.features.edges.roi, &a, &b)) return;
+      double best = -std::numeric_limits<double>::infinity();
+      cv::Point best_q;
+      const exemplar::TreeNode& leaf = frame.tree->nodes()[*leaf_j];
+      const auto pts = frame.tree->points(leaf);
+      const exemplar::OrientedDistanceTransform& leaf_dt = frame.leaf_dts->Get(*leaf_j);
+      Bresenham(cv::Point(static_cast<int>(std::lround(a.x())), static_cast<int>(std::lround(a.y()))),
+                cv::Point(static_cast<int>(std::lround(b.x())), static_cast<int>(std::lround(b.y()))),
+                [&](int x, int y) {
+                  if (!vj.features.LocationAllowed(x, y)) return;
+                  const float o = exemplar::ChamferBi(pts, leaf_dt, x, y, vj.features.edges, vj.features.dt,
+                                                      options_.crop_pixels)
+                                      .total();
+                  const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, *leaf_j, o,
+                                                                   frame.selection_likelihoods);
+                  if (lp > best) best = lp, best_q = cv::Point(x, y);
+                });
+      if (!std::isfinite(best)) return;
+      log_m1 += best;  // (M1)
+      origins.push_back(vj.camera->center());
+      directions.push_back(vj.RayThrough(best_q.x, best_q.y));
+    }
+    // Pairwise triangulation and the consistency check.
+    std::vector<Eigen::Vector3d> points;
+    for (std::size_t p = 0; p < origins.size(); ++p)
+      for (std::size_t q = p + 1; q < origins.size(); ++q) {
+        Eigen::Vector3d m;
+        if (!RayMidpoint(origins[p], directions[p], origins[q], directions[q], &m)) return;
+        points.push_back(m);
+      }
+    Eigen::Vector3d x = Eigen::Vector3d::Zero();
+    for (const auto& p : points) x += p;
+    x /= static_cast<double>(points.size());
+    for (std::size_t p = 0; p < points.size(); ++p)
+      for (std::size_t q = p + 1; q < points.size(); ++q)
+        if ((points[p] - points[q]).norm() > options_.consistency_distance) return;
+    if (x.z() < options_.min_torso_height || x.z() > options_.max_torso_height) return;
+    // World embedding with the ray to the triangulated point (psi_corr).
+    h.pose = exemplar::ExemplarPoseToWorld(frame.pose_space->PoseOf(h.key), (x - ci).normalized(), x);
+    h.log_exemplar = log_m1;
+    h.log_score = log_m1;
+    FillLocations(*frame.shape, &h);
+    keep[idx] = 1;
+  });
+  std::vector<Hypothesis> out;
+  for (std::size_t k = 0; k < hyps->size(); ++k)
+    if (keep[k]) out.push_back(std::move((*hyps)[k]));
+  *hyps = std::move(out);
+  RankAndSuppress(hyps, options_.nms_distance, options_.max_keep);
+}
+
+}  // namespace mvpose

@@ -1,0 +1,472 @@
+#include "mvpose/pipeline.h"
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <variant>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "mvpose/adapt/contour_objective.h"
+#include "mvpose/adapt/local_optimizer.h"
+#include "mvpose/atomic_file.h"
+#include "mvpose/sq/metrics.h"
+
+namespace mvpose {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+using FieldPtr = std::variant<int*, double*, float*, bool*>;
+struct Field {
+  const char* key;
+  FieldPtr ptr;
+};
+
+// The configuration keys (one table, so JSON, --set and Values() agree).
+std::vector<Field> Fields(PipelineConfig& c) {
+  auto& p = c.preprocess;
+  auto& g = c.generator;
+  auto& e = c.exemplar_verifier;
+  return {
+      {"preprocess.background.history", &p.background.history},
+      {"preprocess.background.var_threshold", &p.background.var_threshold},
+      {"preprocess.background.learning_rate", &p.background.learning_rate},
+      {"preprocess.background.bootstrap_frames", &p.background.bootstrap_frames},
+      {"preprocess.carving.min_views", &p.carving.min_views},
+      {"preprocess.blobs.min_voxels", &p.blobs.min_voxels},
+      {"preprocess.blobs.min_mass", &p.blobs.min_mass},
+      {"preprocess.blobs.max_ground_gap", &p.blobs.max_ground_gap},
+      {"preprocess.blobs.torso_cut_height", &p.blobs.torso_cut_height},
+      {"preprocess.max_people", &p.max_people},
+      {"preprocess.roi_margin_fraction", &p.roi_margin_fraction},
+      {"features.canny_low", &c.features.canny_low},
+      {"features.canny_high", &c.features.canny_high},
+      {"features.blur_sigma", &c.features.blur_sigma},
+      {"features.orientation_tolerance_bins", &c.features.orientation_tolerance_bins},
+      {"features.dt_truncation", &c.features.dt_truncation},
+      {"match.nms_pixels", &g.match.nms_pixels},
+      {"match.max_leaf_matches", &g.match.max_leaf_matches},
+      {"select.crop_pixels", &g.selection.crop_pixels},
+      {"select.nms_distance", &g.selection.nms_distance},
+      {"select.max_candidates", &g.selection.max_candidates},
+      {"verify_exemplar.nms_distance", &e.nms_distance},
+      {"verify_exemplar.max_keep", &e.max_keep},
+      {"verify_exemplar.consistency_distance", &e.consistency_distance},
+      {"verify_exemplar.min_torso_height", &e.min_torso_height},
+      {"verify_exemplar.max_torso_height", &e.max_torso_height},
+      {"verify_render.max_keep", &c.render_verifier.max_keep},
+      {"optimise.enabled", &c.optimise},
+      {"optimise.top", &c.optimise_top},
+      {"optimise.iterations", &c.optimise_iterations},
+      {"optimise.penalty_weight", &c.optimise_penalty_weight},
+  };
+}
+
+std::string ValueText(const FieldPtr& p) {
+  std::ostringstream s;
+  s.precision(10);
+  std::visit([&](auto* v) {
+    if constexpr (std::is_same_v<decltype(v), bool*>) s << (*v ? "true" : "false");
+    else s << *v;
+  }, p);
+  return s.str();
+}
+
+void SetValue(const Field& f, const std::string& text) {
+  const std::string where = std::string("configuration key \"") + f.key + "\"";
+  std::visit([&](auto* v) {
+    using T = std::remove_pointer_t<decltype(v)>;
+    if constexpr (std::is_same_v<T, bool>) {
+      if (text == "true" || text == "1") *v = true;
+      else if (text == "false" || text == "0") *v = false;
+      else throw std::invalid_argument(where + ": expected true or false, got \"" + text + "\"");
+    } else {
+      std::istringstream s(text);
+      T value{};
+      if (!(s >> value) || !(s >> std::ws).eof() || !std::isfinite(static_cast<double>(value)))
+        throw std::invalid_argument(where + ": expected a number, got \"" + text + "\"");
+      if constexpr (std::is_same_v<T, int>) {
+        if (text.find_first_of(".eE") != std::string::npos)
+          throw std::invalid_argument(where + ": expected an integer, got \"" + text + "\"");
+      }
+      *v = value;
+    }
+  }, f.ptr);
+}
+
+std::vector<adapt::DistanceMap> DistanceMaps(const PersonFrame& frame) {
+  std::vector<adapt::DistanceMap> maps;
+  for (const PersonView& v : frame.views) {
+    adapt::DistanceMap m;
+    m.camera = v.camera;
+    m.dt = v.features.dt.Combined();
+    m.offset = v.features.edges.roi.tl();
+    m.scale = v.scale;
+    m.truncation = v.features.dt.truncation();
+    maps.push_back(m);
+  }
+  return maps;
+}
+
+}  // namespace
+
+std::map<std::string, std::string> PipelineConfig::Values() const {
+  PipelineConfig copy = *this;
+  std::map<std::string, std::string> out;
+  for (const Field& f : Fields(copy)) out[f.key] = ValueText(f.ptr);
+  return out;
+}
+
+void PipelineConfig::Set(const std::string& key, const std::string& value) {
+  for (const Field& f : Fields(*this)) {
+    if (key == f.key) {
+      SetValue(f, value);
+      return;
+    }
+  }
+  throw std::invalid_argument("unknown configuration key \"" + key + "\" (`mvpose run --print-config` lists them)");
+}
+
+std::string PipelineConfig::ToJson() const {
+  nlohmann::json j = nlohmann::json::object();
+  PipelineConfig copy = *this;
+  for (const Field& f : Fields(copy)) {
+    std::visit([&](auto* v) { j[f.key] = *v; }, f.ptr);
+  }
+  return j.dump(2);
+}
+
+PipelineConfig PipelineConfig::FromJson(std::string_view text, std::string_view source) {
+  PipelineConfig c;
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(std::string(source) + ": not valid JSON: " + e.what());
+  }
+  if (!j.is_object()) throw std::runtime_error(std::string(source) + ": expected a JSON object of \"key\": value");
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    std::string value;
+    if (it->is_boolean()) value = it->get<bool>() ? "true" : "false";
+    else if (it->is_number()) value = it->dump();
+    else
+      throw std::runtime_error(std::string(source) + ": \"" + it.key() + "\" must be a number or a boolean");
+    try {
+      c.Set(it.key(), value);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(std::string(source) + ": " + e.what());
+    }
+  }
+  return c;
+}
+
+// ---------------------------------------------------------------------------
+
+std::filesystem::path RecognitionModel::LikelihoodsPathFor(const std::filesystem::path& tree_file) {
+  return std::filesystem::path(tree_file.string() + ".likelihoods.json");
+}
+
+RecognitionModel RecognitionModel::FromTree(std::shared_ptr<const exemplar::ExemplarTree> tree,
+                                            const sq::BodyShape& shape) {
+  RecognitionModel m;
+  m.shape = shape;
+  m.tree = std::move(tree);
+  m.build = exemplar::BuildOptionsOf(*m.tree);
+  m.pose_space = std::make_shared<exemplar::PoseSpace>(m.build.pose_space, shape);
+  m.leaf_dts = std::make_shared<exemplar::LeafDistanceTransforms>(
+      *m.tree, m.build.view.orientation_bins, m.build.orientation_tolerance_bins, m.build.dt_truncation,
+      m.build.dt_margin);
+  return m;
+}
+
+RecognitionModel RecognitionModel::Load(const std::filesystem::path& tree_file, const sq::BodyShape& shape,
+                                        bool allow_other_shape) {
+  exemplar::ExemplarTree::OpenOptions open;
+  open.expected_shape_hash = exemplar::ShapeHash(shape);
+  open.allow_other_shape = allow_other_shape;
+  auto tree = std::make_shared<exemplar::ExemplarTree>(exemplar::ExemplarTree::Open(tree_file, open));
+  RecognitionModel m = FromTree(std::move(tree), shape);
+  const auto lik = LikelihoodsPathFor(tree_file);
+  if (std::filesystem::exists(lik)) m.SetLikelihoods(exemplar::DensitySet::Read(lik));
+  return m;
+}
+
+void RecognitionModel::SetLikelihoods(exemplar::DensitySet set) {
+  likelihoods = std::move(set);
+  match.reset();
+  selection.reset();
+  if (exemplar::MatchLikelihoods::PresentIn(likelihoods))
+    match = exemplar::MatchLikelihoods::FromDensitySet(likelihoods);
+  if (exemplar::SelectionLikelihoods::PresentIn(likelihoods))
+    selection = exemplar::SelectionLikelihoods::FromDensitySet(likelihoods, static_cast<int>(tree->level(1).size()));
+  has_render_classes = likelihoods.Find(RenderVerifier::kTargetDensity) &&
+                       likelihoods.Find(RenderVerifier::kNonTargetDensity);
+}
+
+std::string RecognitionModel::Describe() const {
+  std::ostringstream s;
+  s << "tree: preset " << build.preset << ", " << tree->num_poses() << " poses, levels";
+  for (int l = 1; l <= tree->num_levels(); ++l) s << " " << tree->level(l).size();
+  s << "; exemplar scale " << build.view.pixels_per_metre << " px/m; likelihoods: matching "
+    << (match ? "learned" : "fallback") << ", selection " << (selection ? "learned" : "fallback")
+    << ", rendering " << (has_render_classes ? "learned" : "fallback");
+  return s.str();
+}
+
+StageTimings& StageTimings::operator+=(const StageTimings& o) {
+  preprocess += o.preprocess;
+  features += o.features;
+  matching_selection += o.matching_selection;
+  exemplar_verification += o.exemplar_verification;
+  rendering += o.rendering;
+  optimisation += o.optimisation;
+  total += o.total;
+  return *this;
+}
+
+std::string StageTimings::ToTable(int frames) const {
+  std::ostringstream s;
+  const double n = std::max(1, frames);
+  auto row = [&](const char* name, double v) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "  %-38s %8.3f s/frame  %5.1f %%\n", name, v / n,
+                  total > 0 ? 100.0 * v / total : 0.0);
+    s << buf;
+  };
+  s << "stage timings (" << frames << " frames):\n";
+  row("pre-processing (3.3)", preprocess);
+  row("edge features and DTs", features);
+  row("exemplar matching + pose selection (3.4)", matching_selection);
+  row("exemplar-based verification (3.5.1)", exemplar_verification);
+  row("rendering-based verification (3.5.2)", rendering);
+  row("local optimisation (3.5.3)", optimisation);
+  row("total", total);
+  return s.str();
+}
+
+// ---------------------------------------------------------------------------
+
+struct Recogniser::Optimiser {
+  std::unique_ptr<adapt::LocalOptimizer> optimizer;
+};
+
+Recogniser::Recogniser(const RecognitionModel& model, const Calibration& calibration, PipelineConfig config)
+    : model_(model), calibration_(calibration), config_(std::move(config)) {
+  config_.preprocess.exemplar_pixels_per_metre = model_.build.view.pixels_per_metre;
+  config_.features.orientation_bins = model_.build.view.orientation_bins;
+  preprocessor_ = std::make_unique<Preprocessor>(calibration_.cameras, config_.preprocess);
+  generator_ = std::make_unique<ExemplarHypothesisGenerator>(config_.generator);
+  exemplar_verifier_ = std::make_unique<ExemplarVerifier>(config_.exemplar_verifier);
+  render_ = std::make_unique<RenderVerifier>(config_.render_verifier, model_.shape);
+  optimiser_ = std::make_unique<Optimiser>();
+  if (config_.optimise) {
+    adapt::LocalOptimizerOptions lo;
+    lo.penalty_weight = config_.optimise_penalty_weight;
+    lo.smd.max_iterations = config_.optimise_iterations;
+    optimiser_->optimizer = std::make_unique<adapt::LocalOptimizer>(model_.shape, lo);
+  }
+}
+
+Recogniser::~Recogniser() = default;
+
+void Recogniser::Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames) {
+  preprocessor_->Bootstrap(load, first_frame, num_frames);
+}
+
+std::vector<PersonView> Recogniser::MakeViews(const PersonBlob& blob) const {
+  std::vector<PersonView> views;
+  for (std::size_t v = 0; v < blob.crops.size(); ++v) {
+    const ViewCrop& c = blob.crops[v];
+    if (!c.visible || c.scaled_roi.empty()) continue;
+    PersonView pv;
+    pv.camera_index = static_cast<int>(v);
+    pv.camera = &calibration_.cameras[v];
+    pv.scale = c.scale;
+    pv.features = exemplar::ComputeViewFeatures(c.grey, c.mask, c.scaled_roi, config_.features);
+    pv.colour = c.colour;
+    views.push_back(std::move(pv));
+  }
+  return views;
+}
+
+PersonFrame Recogniser::MakePersonFrame(int frame, std::vector<PersonView> views, const PersonBlob& blob) const {
+  PersonFrame f;
+  f.frame = frame;
+  f.views = std::move(views);
+  f.shape = &model_.shape;
+  f.tree = model_.tree.get();
+  f.pose_space = model_.pose_space.get();
+  f.leaf_dts = model_.leaf_dts.get();
+  f.match_likelihoods = model_.match ? &*model_.match : nullptr;
+  f.selection_likelihoods = model_.selection ? &*model_.selection : nullptr;
+  f.render_likelihoods = model_.has_render_classes ? &model_.likelihoods : nullptr;
+  f.foot_point = blob.foot_point;
+  f.torso_cut_height = config_.preprocess.blobs.torso_cut_height;
+  return f;
+}
+
+std::vector<Hypothesis> Recogniser::RecognisePerson(const PersonFrame& frame, StageTimings* t,
+                                                    const StageObserver& observer, int person) const {
+  auto notify = [&](const char* stage, const std::vector<Hypothesis>& h) {
+    if (observer) observer(stage, person, h);
+  };
+  auto t0 = Clock::now();
+  std::vector<Hypothesis> hyps = generator_->Generate(frame);
+  for (auto& h : hyps) h.pose.set_position(frame.foot_point + Eigen::Vector3d(0, 0, 1.0));
+  t->matching_selection += Since(t0);
+  notify("selection", hyps);
+  if (frame.views.size() < 2) return hyps;
+  t0 = Clock::now();
+  exemplar_verifier_->Verify(frame, &hyps);
+  t->exemplar_verification += Since(t0);
+  notify("exemplar_verification", hyps);
+  t0 = Clock::now();
+  render_->Verify(frame, &hyps);
+  t->rendering += Since(t0);
+  notify("rendering_verification", hyps);
+  if (optimiser_->optimizer && !hyps.empty()) {
+    t0 = Clock::now();
+    const int k = std::min<int>(config_.optimise_top, static_cast<int>(hyps.size()));
+    std::vector<sq::UpperBodyPose> poses;
+    for (int i = 0; i < k; ++i) poses.push_back(hyps[i].pose);
+    const std::vector<adapt::DistanceMap> maps = DistanceMaps(frame);
+    const auto results = optimiser_->optimizer->OptimizeMany(poses, maps);
+    std::vector<Hypothesis> optimised(hyps.begin(), hyps.begin() + k);
+    for (int i = 0; i < k; ++i) {
+      optimised[i].pose = results[i].pose;
+      optimised[i].optimised = true;
+      FillLocations(*frame.shape, &optimised[i]);
+    }
+    // Re-score the optimised ones with (M4) and re-rank with the rest.
+    std::vector<Hypothesis> rescored = optimised;
+    render_->Verify(frame, &rescored);
+    hyps.insert(hyps.end(), rescored.begin(), rescored.end());
+    RankAndSuppress(&hyps, 0.0, 0);
+    t->optimisation += Since(t0);
+    notify("local_optimisation", hyps);
+  }
+  return hyps;
+}
+
+FrameResult Recogniser::Finish(int frame, FramePreprocessing pre, const std::vector<cv::Mat>&,
+                               const StageObserver& observer) {
+  FrameResult result;
+  result.frame = frame;
+  result.seconds.preprocess = pre.seconds.total;
+  for (std::size_t b = 0; b < pre.blobs.size(); ++b) {
+    auto t0 = Clock::now();
+    std::vector<PersonView> views = MakeViews(pre.blobs[b]);
+    result.seconds.features += Since(t0);
+    if (views.empty()) continue;
+    const PersonFrame pf = MakePersonFrame(frame, std::move(views), pre.blobs[b]);
+    PersonResult person;
+    person.ranked = RecognisePerson(pf, &result.seconds, observer, static_cast<int>(b));
+    person.blob = pre.blobs[b];
+    person.blob.masks.clear();
+    person.blob.crops.clear();
+    person.blob.voxels.clear();
+    result.people.push_back(std::move(person));
+  }
+  const StageTimings& s = result.seconds;
+  result.seconds.total = s.preprocess + s.features + s.matching_selection + s.exemplar_verification + s.rendering +
+                         s.optimisation;
+  return result;
+}
+
+FramePreprocessing Recogniser::Preprocess(int frame, const std::vector<cv::Mat>& images) {
+  return preprocessor_->Process(frame, images);
+}
+
+FramePreprocessing Recogniser::PreprocessWithMasks(int frame, const std::vector<cv::Mat>& images,
+                                                   const std::vector<cv::Mat>& masks) {
+  return preprocessor_->ProcessMasks(frame, images, masks);
+}
+
+FrameResult Recogniser::Process(int frame, const std::vector<cv::Mat>& images, const StageObserver& observer) {
+  return Finish(frame, preprocessor_->Process(frame, images), images, observer);
+}
+
+FrameResult Recogniser::ProcessWithMasks(int frame, const std::vector<cv::Mat>& images,
+                                         const std::vector<cv::Mat>& masks, const StageObserver& observer) {
+  return Finish(frame, preprocessor_->ProcessMasks(frame, images, masks), images, observer);
+}
+
+// ---------------------------------------------------------------------------
+
+PersonRecord ToRecord(int id, const sq::BodyShape& shape, const std::vector<Hypothesis>& ranked, int candidates) {
+  if (ranked.empty()) throw std::invalid_argument("ToRecord: no hypothesis");
+  const Hypothesis& best = ranked.front();
+  const sq::FullBodyPose full = best.pose.ToFullBody();
+  PersonRecord r = PersonRecord::FromModel(id, full, sq::PoseBody(shape, full));
+  r.pose_dim = sq::kUpperBodyPoseDim;
+  r.score = best.log_score;
+  for (int k = 1; k <= candidates && k < static_cast<int>(ranked.size()); ++k) {
+    CandidateRecord c;
+    c.full_pose = ranked[k].pose.ToFullBody();
+    c.score = ranked[k].log_score;
+    r.candidates.push_back(c);
+  }
+  return r;
+}
+
+std::string RunSummary::ToString() const {
+  std::ostringstream s;
+  s << frames << " frames, " << people_records << " person records\n" << seconds.ToTable(frames);
+  return s.str();
+}
+
+RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, const RunOptions& options,
+                      const std::function<void(int, int)>& progress) {
+  if (options.out.empty()) throw std::invalid_argument("RunDataset: no output path");
+  const DatasetInfo& info = dataset.info();
+  const int first = options.first_frame >= 0 ? options.first_frame : info.first_frame;
+  const int last_excl = options.num_frames >= 0 ? std::min(first + options.num_frames, info.first_frame + info.num_frames)
+                                                : info.first_frame + info.num_frames;
+  if (first < info.first_frame || first >= info.first_frame + info.num_frames)
+    throw std::invalid_argument("RunDataset: first frame " + std::to_string(first) + " is outside the dataset (" +
+                                std::to_string(info.first_frame) + ".." +
+                                std::to_string(info.first_frame + info.num_frames - 1) + ")");
+  Recogniser rec(model, dataset.calibration(), options.config);
+  const auto load = [&](int f) {
+    std::vector<cv::Mat> images;
+    for (int c = 0; c < dataset.NumCameras(); ++c) images.push_back(dataset.LoadImage(c, f));
+    return images;
+  };
+  if (!options.use_true_masks) rec.Bootstrap(load, info.first_frame, info.num_frames);
+  RunSummary summary;
+  std::vector<FrameRecord> records;
+  const int total = last_excl - first;
+  for (int f = first; f < last_excl; ++f) {
+    const std::vector<cv::Mat> images = load(f);
+    FrameResult fr;
+    if (options.use_true_masks) {
+      std::vector<cv::Mat> masks;
+      for (int c = 0; c < dataset.NumCameras(); ++c) masks.push_back(dataset.LoadMask(c, f));
+      fr = rec.ProcessWithMasks(f, images, masks);
+    } else {
+      fr = rec.Process(f, images);
+    }
+    FrameRecord record;
+    record.frame = f;
+    for (std::size_t p = 0; p < fr.people.size(); ++p) {
+      if (fr.people[p].ranked.empty()) continue;
+      record.people.push_back(ToRecord(static_cast<int>(p), model.shape, fr.people[p].ranked, options.candidates));
+    }
+    summary.people_records += static_cast<int>(record.people.size());
+    records.push_back(std::move(record));
+    summary.seconds += fr.seconds;
+    ++summary.frames;
+    // Rewritten after every frame (atomically), so an interrupted run keeps
+    // the frames done.
+    WriteFrameRecords(options.out, records);
+    if (progress) progress(f - first + 1, total);
+  }
+  return summary;
+}
+
+}  // namespace mvpose

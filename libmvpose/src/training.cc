@@ -1,0 +1,238 @@
+#include "mvpose/training.h"
+
+#include <algorithm>
+#include <chrono>
+#include <deque>
+#include <random>
+#include <sstream>
+#include <stdexcept>
+
+#include "mvpose/exemplar/exemplar_renderer.h"
+#include "mvpose/sq/metrics.h"
+#include "mvpose/synth.h"
+
+namespace mvpose {
+namespace {
+
+std::vector<std::filesystem::path> MocapClips(const std::filesystem::path& shared_dir) {
+  std::vector<std::filesystem::path> clips;
+  if (shared_dir.empty()) return clips;
+  const auto dir = shared_dir / "data" / "mocap";
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) return clips;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir, ec))
+    if (e.is_regular_file() && e.path().extension() == ".bvh") clips.push_back(e.path());
+  std::sort(clips.begin(), clips.end());
+  return clips;
+}
+
+// The ground-truth person closest to a blob's foot point.
+const PersonRecord* MatchTruth(const FrameRecord& truth, const PersonBlob& blob) {
+  const PersonRecord* best = nullptr;
+  double best_d = 0.75;  // m: further away is another person or a failed blob
+  for (const PersonRecord& p : truth.people) {
+    const double d = (p.position.head<2>() - blob.foot_point.head<2>()).norm();
+    if (d < best_d) best_d = d, best = &p;
+  }
+  return best;
+}
+
+}  // namespace
+
+bool TreeTrainingOptions::IsValid(std::string* why) const {
+  auto fail = [&](const std::string& m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (datasets.empty() && scenes < 1) return fail("scenes must be >= 1 without datasets");
+  if (frames_per_scene < 2) return fail("frames_per_scene must be >= 2");
+  if (frame_step < 1) return fail("frame_step must be >= 1");
+  if (render_nontarget_per_frame < 1) return fail("render_nontarget_per_frame must be >= 1");
+  if (!(correct_distance > 0)) return fail("correct_distance must be > 0");
+  std::string sub;
+  if (!likelihood.IsValid(&sub)) return fail("likelihood: " + sub);
+  return true;
+}
+
+std::string TreeTrainingReport::ToString() const {
+  std::ostringstream s;
+  s << "training data: " << frames << " frames, " << views << " views from " << sources.size() << " scene(s)\n";
+  s << exemplar.ToString() << "\n";
+  s << "rendering verification: " << render_target << " target / " << render_nontarget
+    << " non-target scores, p(+) = " << render_prior_target << "\n";
+  s << "training time " << seconds << " s";
+  return s.str();
+}
+
+exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTrainingOptions& options,
+                                           TreeTrainingReport* report, const TrainingProgress& progress) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::string why;
+  if (!options.IsValid(&why)) throw std::invalid_argument("tree training options: " + why);
+  TreeTrainingReport rep;
+  auto say = [&](const std::string& stage, int done, int total) {
+    if (progress) progress(stage, done, total);
+  };
+
+  // 1. Training scenes.
+  std::vector<std::filesystem::path> datasets = options.datasets;
+  std::filesystem::path temp_dir;
+  if (datasets.empty()) {
+    std::filesystem::path root = options.work_dir;
+    if (root.empty()) {
+      temp_dir = std::filesystem::temp_directory_path() /
+                 ("mvpose-training-" + std::to_string(std::random_device{}()));
+      root = temp_dir;
+    }
+    std::filesystem::create_directories(root);
+    const std::vector<std::filesystem::path> clips = MocapClips(options.shared_dir);
+    for (int i = 0; i < options.scenes; ++i) {
+      SynthOptions so;
+      so.out_dir = root / ("scene" + std::to_string(i));
+      so.frames = options.frames_per_scene;
+      so.seed = options.first_seed + static_cast<std::uint32_t>(i);
+      so.cameras = options.cameras;
+      so.clutter = options.clutter;
+      so.overwrite = true;
+      so.threads = options.threads;
+      // Alternate procedural motion and motion capture (when present).
+      if (!clips.empty() && i % 2 == 1) so.motion = clips[(static_cast<std::size_t>(i) * 7) % clips.size()].string();
+      say("training scenes", i, options.scenes);
+      GenerateScene(so);
+      datasets.push_back(so.out_dir);
+    }
+    say("training scenes", options.scenes, options.scenes);
+  }
+
+  // 2. Training views: features and truth per view.
+  std::deque<PersonFrame> frames;  // owns the views (stable addresses)
+  std::vector<const PersonRecord*> frame_truth;
+  std::deque<std::vector<FrameRecord>> truths;
+  std::vector<exemplar::TrainingView> views;
+  std::vector<std::unique_ptr<Recogniser>> recognisers;
+  std::deque<Dataset> opened;
+  for (std::size_t d = 0; d < datasets.size(); ++d) {
+    opened.push_back(Dataset::Open(datasets[d]));
+    const Dataset& ds = opened.back();
+    truths.push_back(ds.LoadGroundTruth());
+    const std::vector<FrameRecord>& gt = truths.back();
+    if (gt.empty()) throw std::runtime_error(datasets[d].string() + ": no ground truth (groundtruth.jsonl) to train from");
+    rep.sources.push_back(datasets[d].string());
+    recognisers.push_back(std::make_unique<Recogniser>(*model, ds.calibration(), options.config));
+    Recogniser& rec = *recognisers.back();
+    const DatasetInfo& info = ds.info();
+    const auto load = [&](int f) {
+      std::vector<cv::Mat> images;
+      for (int c = 0; c < ds.NumCameras(); ++c) images.push_back(ds.LoadImage(c, f));
+      return images;
+    };
+    if (!options.use_true_masks) rec.Bootstrap(load, info.first_frame, info.num_frames);
+    for (int f = info.first_frame; f < info.first_frame + info.num_frames; ++f) {
+      const std::vector<cv::Mat> images = load(f);
+      FramePreprocessing pre;
+      if (options.use_true_masks) {
+        std::vector<cv::Mat> masks;
+        for (int c = 0; c < ds.NumCameras(); ++c) masks.push_back(ds.LoadMask(c, f));
+        pre = rec.PreprocessWithMasks(f, images, masks);
+      } else {
+        pre = rec.Preprocess(f, images);  // keeps the background model learning
+      }
+      if ((f - info.first_frame) % options.frame_step != 0) continue;
+      const auto it = std::find_if(gt.begin(), gt.end(), [&](const FrameRecord& r) { return r.frame == f; });
+      if (it == gt.end()) continue;
+      for (const PersonBlob& blob : pre.blobs) {
+        const PersonRecord* truth = MatchTruth(*it, blob);
+        if (!truth) continue;
+        std::vector<PersonView> pv = rec.MakeViews(blob);
+        if (pv.size() < 2) continue;
+        frames.push_back(rec.MakePersonFrame(f, std::move(pv), blob));
+        frame_truth.push_back(truth);
+        const PersonFrame& pf = frames.back();
+        const sq::UpperBodyPose gt_pose(truth->full_pose.vector().head<sq::kUpperBodyPoseDim>());
+        for (const PersonView& v : pf.views) {
+          const Eigen::Vector3d torso = gt_pose.position();
+          const Eigen::Vector3d ray = (torso - v.camera->center()).normalized();
+          Eigen::Vector2d px;
+          if (!v.ProjectScaled(torso, &px)) continue;
+          exemplar::TrainingView tv;
+          tv.features = &v.features;
+          tv.true_key = model->pose_space->Snap(exemplar::WorldPoseToExemplar(gt_pose, ray));
+          tv.true_location = cv::Point(static_cast<int>(std::lround(px.x())), static_cast<int>(std::lround(px.y())));
+          views.push_back(tv);
+        }
+        ++rep.frames;
+      }
+    }
+    say("training views", static_cast<int>(d) + 1, static_cast<int>(datasets.size()));
+  }
+  rep.views = static_cast<int>(views.size());
+
+  // 3. Matching and selection likelihoods.
+  say("matching likelihoods", 0, 1);
+  exemplar::DensitySet set = exemplar::TrainLikelihoods(*model->tree, views, options.likelihood, &rep.exemplar);
+  model->SetLikelihoods(set);
+  say("matching likelihoods", 1, 1);
+
+  // 4. Rendering-verification classes: O_c of the true pose (+) and of
+  // cascade hypotheses further than correct_distance from it (-).
+  std::vector<double> target, nontarget;
+  std::int64_t hyps_total = 0, hyps_correct = 0;
+  std::mt19937 rng(options.likelihood.seed + 5u);
+  GeneratorOptions gen_options = options.config.generator;
+  ExemplarHypothesisGenerator generator(gen_options);
+  ExemplarVerifier exemplar_verifier(options.config.exemplar_verifier);
+  RenderVerifier render(options.config.render_verifier, model->shape);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    PersonFrame& pf = frames[i];
+    pf.match_likelihoods = model->match ? &*model->match : nullptr;
+    pf.selection_likelihoods = model->selection ? &*model->selection : nullptr;
+    const sq::UpperBodyPose gt_pose(frame_truth[i]->full_pose.vector().head<sq::kUpperBodyPoseDim>());
+    for (float o : render.Scores(pf, gt_pose)) target.push_back(o);
+    std::vector<Hypothesis> hyps = generator.Generate(pf);
+    exemplar_verifier.Verify(pf, &hyps);
+    const sq::PosedBody gt_body = sq::PoseBody(model->shape, gt_pose);
+    std::vector<const Hypothesis*> wrong;
+    for (const Hypothesis& h : hyps) {
+      ++hyps_total;
+      double sum = 0;
+      for (int l = 0; l < sq::kNumLocations; ++l) sum += (h.locations[l] - gt_body.locations[l]).norm();
+      if (sum / sq::kNumLocations < options.correct_distance) ++hyps_correct;
+      else wrong.push_back(&h);
+    }
+    std::shuffle(wrong.begin(), wrong.end(), rng);
+    if (static_cast<int>(wrong.size()) > options.render_nontarget_per_frame)
+      wrong.resize(static_cast<std::size_t>(options.render_nontarget_per_frame));
+    for (const Hypothesis* h : wrong)
+      for (float o : render.Scores(pf, h->pose)) nontarget.push_back(o);
+    say("verification classes", static_cast<int>(i) + 1, static_cast<int>(frames.size()));
+  }
+  if (target.size() >= 10 && nontarget.size() >= 10) {
+    set.Set(RenderVerifier::kTargetDensity, exemplar::FitDensity(target, options.likelihood.histogram_bins));
+    set.Set(RenderVerifier::kNonTargetDensity, exemplar::FitDensity(nontarget, options.likelihood.histogram_bins));
+    const double prior = hyps_total > 0 ? static_cast<double>(hyps_correct) / static_cast<double>(hyps_total) : 0.01;
+    rep.render_prior_target = std::clamp(prior, 1e-3, 0.5);
+    std::ostringstream p;
+    p.precision(10);
+    p << rep.render_prior_target;
+    set.provenance()[RenderVerifier::kPriorKey] = p.str();
+  }
+  rep.render_target = static_cast<std::int64_t>(target.size());
+  rep.render_nontarget = static_cast<std::int64_t>(nontarget.size());
+  std::ostringstream src;
+  for (std::size_t d = 0; d < rep.sources.size(); ++d) src << (d ? ";" : "") << rep.sources[d];
+  set.provenance()["training.sources"] = options.datasets.empty() ? "synthetic scenes, seeds " +
+      std::to_string(options.first_seed) + ".." + std::to_string(options.first_seed + options.scenes - 1)
+      : src.str();
+  set.provenance()["training.frames"] = std::to_string(rep.frames);
+  model->SetLikelihoods(set);
+
+  if (!temp_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::remove_all(temp_dir, ec);
+  }
+  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (report) *report = rep;
+  return set;
+}
+
+}  // namespace mvpose

@@ -1,0 +1,144 @@
+// Background model (mvpose/preprocess.h): MOG2 per view, shadows as
+// background, bootstrap for a subject present from the first frame.
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "mvpose/preprocess.h"
+#include "test_utils.h"
+
+namespace mvpose {
+namespace {
+
+constexpr int kW = 320, kH = 240, kFrames = 30;
+
+// A textured static background with sensor noise, a uniformly coloured
+// "subject" rectangle crossing the image from frame 0 on, and a shadow
+// (the background darkened to 60 %) following it.
+class Sequence {
+ public:
+  explicit Sequence(std::uint32_t seed) {
+    cv::Mat tex(kH, kW, CV_32FC3);
+    cv::theRNG().state = seed;
+    cv::randu(tex, 0, 1);
+    cv::GaussianBlur(tex, tex, cv::Size(0, 0), 3.0);
+    cv::normalize(tex, tex, 60, 200, cv::NORM_MINMAX);
+    tex.convertTo(background_, CV_8UC3);
+  }
+  static cv::Rect Subject(int f) { return cv::Rect(10 + 9 * f, 60, 40, 100); }
+  static cv::Rect Shadow(int f) { return cv::Rect(10 + 9 * f + 40, 130, 30, 30); }
+
+  cv::Mat Frame(int f) {
+    cv::Mat im;
+    background_.convertTo(im, CV_32FC3);
+    cv::Mat shadow = im(Shadow(f) & cv::Rect(0, 0, kW, kH));
+    shadow *= 0.6;
+    im(Subject(f) & cv::Rect(0, 0, kW, kH)).setTo(cv::Scalar(40, 190, 90));
+    cv::Mat noise(kH, kW, CV_32FC3);
+    cv::randn(noise, 0, 3.0);
+    im += noise;
+    cv::Mat out;
+    im.convertTo(out, CV_8UC3);
+    return out;
+  }
+  std::vector<cv::Mat> Frames(int f) { return {Frame(f), Frame(f)}; }  // two "views"
+
+ private:
+  cv::Mat background_;
+};
+
+double IoU(const cv::Mat& a, const cv::Mat& b) {
+  const double u = cv::countNonZero(a | b);
+  return u > 0 ? cv::countNonZero(a & b) / u : 1.0;
+}
+
+cv::Mat RectMask(const cv::Rect& r) {
+  cv::Mat m = cv::Mat::zeros(kH, kW, CV_8UC1);
+  m(r & cv::Rect(0, 0, kW, kH)).setTo(255);
+  return m;
+}
+
+struct Scores {
+  double min_iou = 1, first_iou = 0, max_shadow = 0;
+};
+
+Scores RunSequence(BackgroundBootstrap bootstrap, std::uint32_t seed) {
+  Sequence seq(seed);
+  BackgroundOptions o;
+  o.bootstrap = bootstrap;
+  BackgroundModel model(2, o);
+  model.Bootstrap([&](int f) { return seq.Frames(f); }, 0, kFrames);
+  Scores s;
+  for (int f = 0; f < kFrames; ++f) {
+    const std::vector<cv::Mat> masks = model.Apply(seq.Frames(f));
+    EXPECT_EQ(masks.size(), 2u);
+    const double iou = IoU(masks[0], RectMask(Sequence::Subject(f)));
+    if (f == 0) s.first_iou = iou;
+    s.min_iou = std::min(s.min_iou, iou);
+    const cv::Mat shadow = RectMask(Sequence::Shadow(f)) & ~RectMask(Sequence::Subject(f));
+    s.max_shadow = std::max(s.max_shadow, cv::countNonZero(masks[0] & shadow) /
+                                              std::max(1.0, static_cast<double>(cv::countNonZero(shadow))));
+  }
+  return s;
+}
+
+TEST(Background, MedianBootstrapFindsSubjectFromFrameZeroAndIgnoresShadows) {
+  const Scores s = RunSequence(BackgroundBootstrap::kMedianCleaned, testing::TestSeed());
+  // The subject covers each pixel in at most 5 of 30 frames, so the median
+  // is the empty background: from frame 0 on the mask is the rectangle up
+  // to the median filter's rounding of its corners. Later the online
+  // update (rate 1/min(2 n, history)) starts to absorb this unnaturally
+  // uniform subject where it rests for 4-5 frames (IoU dips to ~0.94).
+  EXPECT_GT(s.first_iou, 0.98);
+  EXPECT_GT(s.min_iou, 0.9);
+  // A 40 % darkening is within the shadow factor (tau = 0.5).
+  EXPECT_LT(s.max_shadow, 0.05);
+}
+
+TEST(Background, PlainLearningPassLearnsAFrequentSubjectAsBackground) {
+  // Why the median cleaning: MOG2 counts every mode among the heaviest
+  // ones summing to 1 - cf = 90 % of the weight as background, so a
+  // subject covering a pixel in more than ~10 % of the learning frames
+  // (here 15-20 %) becomes background there.
+  const Scores s = RunSequence(BackgroundBootstrap::kLearningPass, testing::TestSeed());
+  EXPECT_LT(s.first_iou, 0.5);
+  EXPECT_LT(s.min_iou, 0.5);
+}
+
+TEST(Background, WithoutBootstrapTheFirstFrameIsLearntAsBackground) {
+  // The comparison the bootstrap is for: a model started on frame 0
+  // reports (almost) nothing in frame 0.
+  const Scores s = RunSequence(BackgroundBootstrap::kNone, testing::TestSeed());
+  EXPECT_LT(s.first_iou, 0.1);
+}
+
+TEST(Background, BootstrapBackgroundIsTheEmptyScene) {
+  Sequence seq(testing::TestSeed());
+  BackgroundModel model(2);
+  model.Bootstrap([&](int f) { return seq.Frames(f); }, 0, kFrames);
+  ASSERT_EQ(model.bootstrap_background().size(), 2u);
+  // Median of noisy samples of the clean background: within ~1 grey level
+  // (noise sigma 3, 25 samples: sigma of the median ~ 0.75) everywhere.
+  cv::Mat clean = Sequence(testing::TestSeed()).Frame(1000);  // subject out of the image
+  cv::Mat diff;
+  cv::absdiff(model.bootstrap_background()[0], clean, diff);
+  // `clean` carries its own noise (sigma 3): compare means, not pixels.
+  EXPECT_LT(cv::mean(diff)[0], 3.5);
+  EXPECT_LT(cv::mean(diff(Sequence::Subject(3)))[0], 4.0);
+}
+
+TEST(Background, RejectsBadInput) {
+  EXPECT_THROW(BackgroundModel(0), std::invalid_argument);
+  BackgroundOptions o;
+  o.median_filter = 4;
+  EXPECT_THROW(BackgroundModel(2, o), std::invalid_argument);
+  BackgroundModel model(2);
+  EXPECT_THROW(model.Apply({cv::Mat(kH, kW, CV_8UC3)}), std::invalid_argument);
+  EXPECT_THROW(model.Apply({cv::Mat(kH, kW, CV_8UC3), cv::Mat()}), std::invalid_argument);
+  EXPECT_THROW(model.Bootstrap([](int) { return std::vector<cv::Mat>(1, cv::Mat(kH, kW, CV_8UC3)); }, 0, 10),
+               std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace mvpose
