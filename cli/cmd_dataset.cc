@@ -110,8 +110,8 @@ CLI::App* AddDatasetCommand(CLI::App& app, Runner* run) {
   auto no_check = std::make_shared<bool>(false);
   CLI::App* info = cmd->add_subcommand(
       "info",
-      "Print a dataset's summary and check that every image (and mask) is present,\n"
-      "decodable and of the calibrated size; exit status 1 if not.");
+      "Print a dataset's summary and check that every image (and mask, and background\n"
+      "plate) is present, decodable and of the calibrated size; exit status 1 if not.");
   info->add_option("dir", *info_dir, "Dataset folder")->required();
   info->add_flag("--no-check", *no_check, "Only print the summary");
 
@@ -143,6 +143,9 @@ CLI::App* AddDatasetCommand(CLI::App& app, Runner* run) {
                   << (check.masks_checked ? " and " : "")
                   << (check.masks_checked ? std::to_string(check.masks_checked) + " masks"
                                           : std::string())
+                  << (check.backgrounds_checked
+                          ? ", " + std::to_string(check.backgrounds_checked) + " background plates"
+                          : std::string())
                   << " present and of the calibrated size";
         if (dataset.HasGroundTruth())
           std::cout << "; ground truth readable (" << check.ground_truth_frames << " frames)";

@@ -31,6 +31,7 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     int frames = -1;
     bool true_masks = false;
     bool print_config = false;
+    std::vector<int> stage_k;
   };
   auto a = std::make_shared<Args>();
   CLI::App* cmd = app.add_subcommand(
@@ -55,6 +56,9 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
   cmd->add_option("--first-frame", a->first, "First frame (default: the dataset's)");
   cmd->add_option("--frames", a->frames, "Number of frames (default: all)");
   cmd->add_flag("--true-masks", a->true_masks, "Use the dataset's true foreground masks (diagnostics)");
+  cmd->add_option("--stage-report", a->stage_k,
+                  "With ground truth: print the error of the best among the top K after each stage, for these K "
+                  "(e.g. --stage-report 1 10 50)");
   cmd->add_flag("--print-config", a->print_config, "Print the configuration (every key with its value) and exit");
   *run = [a]() {
     PipelineConfig config;
@@ -91,11 +95,13 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     options.first_frame = a->first;
     options.num_frames = a->frames;
     options.use_true_masks = a->true_masks;
+    options.stage_report_k = a->stage_k;
     const RunSummary summary =
         RunDataset(dataset, model, options, [](int done, int total) { ProgressBar("frames", done, total); });
     Progress("wrote " + a->out + " (" + std::to_string(summary.people_records) + " person records in " +
              std::to_string(summary.frames) + " frames)");
     if (a->timing) std::cout << summary.seconds.ToTable(summary.frames);
+    if (!a->stage_k.empty()) std::cout << summary.stages.ToTable();
     return 0;
   };
   return cmd;

@@ -15,9 +15,10 @@ CLI::App* AddSynthCommand(CLI::App& app, Runner* run) {
       "Generate a synthetic multi-view dataset with exact ground truth: subjects whose\n"
       "shape and geometry differ from the generic body model, textured clothing, a\n"
       "cluttered station platform with passers-by and a train, lighting drift, cast\n"
-      "shadows and sensor noise. Writes images, true-foreground masks, calibration,\n"
-      "groundtruth.jsonl, the subjects' shapes and dataset.json to --out. Same\n"
-      "arguments give byte-identical files. See docs/synthetic-scenes.md.");
+      "shadows and sensor noise. Writes images, true-foreground masks, background\n"
+      "plates of the empty scene, calibration, groundtruth.jsonl, the subjects'\n"
+      "shapes and dataset.json to --out. Same arguments give byte-identical files.\n"
+      "See docs/synthetic-scenes.md.");
   cmd->add_option("--out", options->out_dir, "Output folder (must be empty unless --overwrite)")
       ->required();
   cmd->add_option("--frames", options->frames, "Number of frames")->capture_default_str();
@@ -55,6 +56,11 @@ CLI::App* AddSynthCommand(CLI::App& app, Runner* run) {
                   "error is drawn in [0.6, 1.6] x this (default 5: 3-8 cm)")
       ->capture_default_str();
   cmd->add_option("--fps", options->fps, "Frame rate (Hz)")->capture_default_str();
+  cmd->add_option("--background-frames", options->background_frames,
+                  "Background plates per camera: images of the empty platform (no subjects,\n"
+                  "passers-by or train) just before the sequence, written to\n"
+                  "background/<camera>/<k>.png for the background model (0 = none)")
+      ->capture_default_str();
   cmd->add_option("--threads", options->threads,
                   "Worker threads (0 = all cores); output does not depend on it")
       ->capture_default_str();

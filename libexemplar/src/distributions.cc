@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <fstream>
 #include <numbers>
 #include <sstream>
@@ -352,6 +353,32 @@ DensitySet DensitySet::Read(const std::filesystem::path& path) {
   std::ostringstream s;
   s << in.rdbuf();
   return FromJson(s.str(), path.string());
+}
+
+MonotoneLogRatio::MonotoneLogRatio(const Density& target, const Density& nontarget, double max_value,
+                                   double step)
+    : step_(step) {
+  if (!(max_value > 0) || !(step > 0) || max_value / step > 1e7)
+    throw std::invalid_argument("MonotoneLogRatio: max_value and step must be positive (and the table small)");
+  const auto n = static_cast<std::size_t>(std::ceil(max_value / step)) + 1;
+  table_.resize(n);
+  double running = std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < n; ++i) {
+    // O = 0 exactly has no log-normal density; start half a step in.
+    const double o = std::max(0.5 * step, static_cast<double>(i) * step);
+    running = std::min(running, target.LogPdf(o) - nontarget.LogPdf(o));
+    table_[i] = running;
+  }
+}
+
+double MonotoneLogRatio::operator()(double o) const {
+  if (table_.empty()) throw std::logic_error("MonotoneLogRatio: empty table");
+  if (!(o > 0)) return table_.front();
+  const double x = o / step_;
+  const auto i = static_cast<std::size_t>(x);
+  if (i + 1 >= table_.size()) return table_.back();
+  const double t = x - static_cast<double>(i);
+  return table_[i] + t * (table_[i + 1] - table_[i]);
 }
 
 }  // namespace mvpose::exemplar

@@ -226,6 +226,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
       m.target[l] = FitDensity(target[l], options.histogram_bins);
       m.nontarget[l] = FitDensity(nontarget[l], options.histogram_bins);
     }
+    m.BuildRatios();
   };
   auto calibrate_tau = [&] {
     std::array<std::vector<double>, kTreeLevels> path_post;
@@ -270,13 +271,17 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
       nontarget[l].insert(nontarget[l].end(), local[l].begin(), local[l].end());
     }
     matches_sum += static_cast<double>(matches.size());
+    bool found_here = false;
     for (std::size_t r = 0; r < matches.size(); ++r) {
       const LeafMatch& lm = matches[r];
       const bool is_true = lm.leaf == truth[v].leaf && std::abs(lm.x - views[v].true_location.x) <= 2 &&
                            std::abs(lm.y - views[v].true_location.y) <= 2;
       if (is_true) {
-        ++found;
-        rank_sum += static_cast<double>(r + 1);
+        if (!found_here) {
+          ++found;
+          rank_sum += static_cast<double>(r + 1);
+          found_here = true;
+        }
         continue;
       }
       if (lm.leaf == truth[v].leaf) continue;
@@ -297,6 +302,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
     Cap(&nontarget[l], options.max_samples_per_density, options.seed + static_cast<std::uint32_t>(l));
     m.nontarget[l] = FitDensity(nontarget[l], options.histogram_bins);
   }
+  m.BuildRatios();
   calibrate_tau();
 
   SelectionLikelihoods s;

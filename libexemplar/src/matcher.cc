@@ -115,6 +115,7 @@ MatchLikelihoods MatchLikelihoods::FromDensitySet(const DensitySet& set) {
     m.target[l - 1] = set.Get(LevelName(l, "target"));
     m.nontarget[l - 1] = set.Get(LevelName(l, "nontarget"));
   }
+  m.BuildRatios();
   const auto it = set.provenance().find("match.tau");
   if (it == set.provenance().end())
     throw std::runtime_error("likelihoods: the matching thresholds \"match.tau\" are missing");
@@ -125,6 +126,10 @@ MatchLikelihoods MatchLikelihoods::FromDensitySet(const DensitySet& set) {
                                it->second + "\"");
   }
   return m;
+}
+
+void MatchLikelihoods::BuildRatios() {
+  for (int l = 0; l < kTreeLevels; ++l) ratio[l] = MonotoneLogRatio(target[l], nontarget[l]);
 }
 
 void MatchLikelihoods::AddTo(DensitySet* set) const {
@@ -197,8 +202,10 @@ std::array<int, kTreeLevels> LevelSubsample(const ExemplarTree& tree, const Matc
 double LogPosterior(int level, float chamfer, double parent_log_posterior, double rho,
                     const MatchLikelihoods& likelihoods) {
   const double o = std::max(1e-3, static_cast<double>(chamfer));
-  const double log_ratio =
-      likelihoods.nontarget[level - 1].LogPdf(o) - likelihoods.target[level - 1].LogPdf(o);
+  // log p(O|s-) / p(O|s+)
+  const double log_ratio = likelihoods.ratio[level - 1].empty()
+                               ? likelihoods.nontarget[level - 1].LogPdf(o) - likelihoods.target[level - 1].LogPdf(o)
+                               : -likelihoods.ratio[level - 1](o);
   double log_alpha;
   if (level == 1) {
     // (E7): alpha_1 = p(s-)/p(s+) * p(O|s-)/p(O|s+), rho = p(s+_1).

@@ -41,6 +41,20 @@ const Density& SelectionLikelihoods::NonTarget(int top) const {
   return nontarget_pooled;
 }
 
+void SelectionLikelihoods::BuildRatios() {
+  ratio_pooled = MonotoneLogRatio(target, nontarget_pooled);
+  ratio_by_top.assign(nontarget_by_top.size(), MonotoneLogRatio());
+  for (std::size_t k = 0; k < nontarget_by_top.size(); ++k)
+    if (nontarget_by_top[k]) ratio_by_top[k] = MonotoneLogRatio(target, *nontarget_by_top[k]);
+}
+
+double SelectionLikelihoods::LogRatio(int top, double o) const {
+  if (top >= 0 && top < static_cast<int>(ratio_by_top.size()) && !ratio_by_top[top].empty())
+    return ratio_by_top[top](o);
+  if (!ratio_pooled.empty()) return ratio_pooled(o);
+  return target.LogPdf(o) - NonTarget(top).LogPdf(o);
+}
+
 bool SelectionLikelihoods::PresentIn(const DensitySet& set) {
   return set.Find("select.target") && set.Find("select.nontarget");
 }
@@ -52,6 +66,7 @@ SelectionLikelihoods SelectionLikelihoods::FromDensitySet(const DensitySet& set,
   s.nontarget_by_top.resize(static_cast<std::size_t>(std::max(0, num_top_nodes)));
   for (int k = 0; k < num_top_nodes; ++k)
     if (const Density* d = set.Find("select.nontarget.top" + std::to_string(k))) s.nontarget_by_top[k] = *d;
+  s.BuildRatios();
   return s;
 }
 
@@ -90,8 +105,18 @@ double LeafPoseLogPosterior(const ExemplarTree& tree, std::uint32_t leaf_index, 
   const double o = std::max(1e-3, chamfer_bi);
   if (!likelihoods)
     return -o - std::log(static_cast<double>(std::max<std::uint32_t>(1, leaf.num_poses)));
-  return LogPosePosterior(likelihoods->target.LogPdf(o), likelihoods->NonTarget(leaf.top).LogPdf(o),
-                          static_cast<double>(leaf.num_poses), static_cast<double>(tree.num_poses()));
+  return LogPosePosteriorFromRatio(likelihoods->LogRatio(leaf.top, o), static_cast<double>(leaf.num_poses),
+                                   static_cast<double>(tree.num_poses()));
+}
+
+double LogPosePosteriorFromRatio(double log_ratio, double leaf_poses, double all_poses) {
+  // p+ / (p+ n + p- m) = 1 / (n + m exp(-r)).
+  const double rest = std::max(all_poses - leaf_poses, 0.0);
+  const double a = std::log(leaf_poses);
+  if (rest <= 0) return -a;
+  const double b = std::log(rest) - log_ratio;
+  const double hi = std::max(a, b);
+  return -(hi + std::log(std::exp(a - hi) + std::exp(b - hi)));
 }
 
 std::vector<PoseCandidate> ScoreLeafMatches(const ExemplarTree& tree, const ViewFeatures& view,

@@ -155,6 +155,54 @@ void BackgroundModel::Bootstrap(const FrameImageLoader& load, int first_frame, i
   });
 }
 
+void BackgroundModel::BootstrapFromPlates(const FrameImageLoader& load_plate, int count) {
+  if (count < 1)
+    throw std::invalid_argument("BackgroundModel::BootstrapFromPlates: count = " + std::to_string(count) +
+                                ": expected >= 1 background plate");
+  if (!load_plate) throw std::invalid_argument("BackgroundModel::BootstrapFromPlates: no plate loader");
+  for (auto& m : models_) m->mog = MakeMog(options_);
+  background_.clear();
+  running_.clear();
+  updates_ = 0;
+  const int k = std::min(count, std::max(options_.bootstrap_frames, 1));
+  std::vector<std::vector<cv::Mat>> plates(num_views());
+  for (int i = 0; i < k; ++i) {
+    // All plates if there are few, else k spread evenly.
+    const int p = k == count ? i : static_cast<int>((i + 0.5) * count / k);
+    std::vector<cv::Mat> images = load_plate(p);
+    if (static_cast<int>(images.size()) != num_views())
+      throw std::invalid_argument("BackgroundModel::BootstrapFromPlates: plate " + std::to_string(p) + " has " +
+                                  std::to_string(images.size()) + " images, expected " +
+                                  std::to_string(num_views()));
+    for (int v = 0; v < num_views(); ++v) {
+      const cv::Mat& im = images[v];
+      if (im.empty() || im.depth() != CV_8U || (im.channels() != 1 && im.channels() != 3))
+        throw std::invalid_argument("BackgroundModel::BootstrapFromPlates: plate " + std::to_string(p) +
+                                    ", view " + std::to_string(v) +
+                                    ": expected a non-empty 8-bit grey or BGR image");
+      if (!plates[v].empty() && (im.size() != plates[v][0].size() || im.type() != plates[v][0].type()))
+        throw std::invalid_argument("BackgroundModel::BootstrapFromPlates: plate " + std::to_string(p) +
+                                    ", view " + std::to_string(v) +
+                                    ": size or type differs from the other plates");
+      plates[v].push_back(im);
+    }
+  }
+  const bool cleaned = options_.bootstrap == BackgroundBootstrap::kMedianCleaned;
+  const int samples = std::max(k, options_.bootstrap_frames);
+  background_.resize(num_views());
+  running_.resize(num_views());
+  tbb::parallel_for(0, num_views(), [&](int v) {
+    const cv::Mat median = TemporalMedian(plates[v]);
+    background_[v] = median;
+    median.convertTo(running_[v], CV_32F);
+    if (cleaned) {
+      for (cv::Mat& im : plates[v]) im = CleanWithMedian(im, median, options_.bootstrap_outlier_threshold);
+    }
+    cv::Mat fg;
+    for (int i = 0; i < samples; ++i) models_[v]->mog->apply(plates[v][i % k], fg, -1.0);
+  });
+}
+
 void BackgroundModel::CheckImages(const std::vector<cv::Mat>& images, const char* what) const {
   if (static_cast<int>(images.size()) != num_views())
     throw std::invalid_argument(std::string("BackgroundModel::") + what + ": " + std::to_string(images.size()) +

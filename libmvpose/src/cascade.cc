@@ -146,10 +146,19 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
   if (n_views < 2) throw std::invalid_argument("ExemplarVerifier: at least 2 views are needed");
   if (options_.max_input > 0 && static_cast<int>(hyps->size()) > options_.max_input)
     hyps->resize(static_cast<std::size_t>(options_.max_input));
-  // Heading of each view's exemplar frame from its optical axis (mvpose.md
-  // §3 step 1, our reading of Delta psi_ij).
+  // Heading of each view's exemplar frame (mvpose.md §3 step 1, open point
+  // 4): from the viewing ray to the carved person (its ground point; the
+  // heading only depends on the ray's ground projection), which also holds
+  // psi_corr; the optical axis only without a blob. With a 22.5-degree (or
+  // coarser) psi grid the optical axes snap to the wrong neighbour for
+  // subjects 10-20 degrees off-axis.
   std::vector<double> axis_yaw(n_views);
-  for (int v = 0; v < n_views; ++v) axis_yaw[v] = exemplar::ExemplarYaw(frame.views[v].camera->OpticalAxis());
+  const bool have_blob = frame.foot_point.allFinite() && frame.foot_point.squaredNorm() > 0;
+  for (int v = 0; v < n_views; ++v) {
+    const sq::Camera& cam = *frame.views[v].camera;
+    axis_yaw[v] = exemplar::ExemplarYaw(have_blob ? Eigen::Vector3d(frame.foot_point - cam.center())
+                                                  : cam.OpticalAxis());
+  }
   std::vector<char> keep(hyps->size(), 0);
   tbb::parallel_for(std::size_t{0}, hyps->size(), [&](std::size_t idx) {
     Hypothesis& h = (*hyps)[idx];

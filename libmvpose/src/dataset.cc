@@ -90,6 +90,20 @@ std::string CheckPattern(const std::string& pattern, const char* what, bool need
 
 std::string SizeText(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
 
+void CheckCameraPlate(const DatasetInfo& info, int num_cameras, int camera, int k,
+                      const char* function) {
+  if (camera < 0 || camera >= num_cameras) {
+    throw std::invalid_argument(std::string(function) + ": camera index " + std::to_string(camera) +
+                                " out of range [0, " + std::to_string(num_cameras) + ")");
+  }
+  if (k < 0 || k >= info.background_frames) {
+    throw std::invalid_argument(std::string(function) + ": background plate " + std::to_string(k) +
+                                " out of range [0, " + std::to_string(info.background_frames) +
+                                ") (dataset.json background_frames = " +
+                                std::to_string(info.background_frames) + ")");
+  }
+}
+
 void CheckCameraFrame(const DatasetInfo& info, int num_cameras, int camera, int frame,
                       const char* function) {
   if (camera < 0 || camera >= num_cameras) {
@@ -175,6 +189,14 @@ bool DatasetInfo::IsValid(std::string* why) const {
   msg = CheckPattern(mask_pattern, "mask_pattern", several, true);
   if (!msg.empty()) return fail(msg);
   if (mask_pattern == image_pattern) return fail("mask_pattern equals image_pattern");
+  if (background_frames < 0 || background_frames > 999999) {
+    return fail("background_frames must be in 0..999999, got " +
+                std::to_string(background_frames));
+  }
+  msg = CheckPattern(background_pattern, "background_pattern", several, false);
+  if (!msg.empty()) return fail(msg);
+  if (background_pattern == image_pattern || background_pattern == mask_pattern)
+    return fail("background_pattern equals image_pattern or mask_pattern");
   std::set<std::string> ids;
   for (const SubjectInfo& s : subjects) {
     if (!IsSafeName(s.id))
@@ -217,6 +239,10 @@ std::string DatasetInfoToJson(const DatasetInfo& info) {
   root["first_frame"] = info.first_frame;
   root["image_pattern"] = info.image_pattern;
   root["mask_pattern"] = info.mask_pattern;
+  if (info.background_frames > 0) {
+    root["background_frames"] = info.background_frames;
+    root["background_pattern"] = info.background_pattern;
+  }
   nlohmann::ordered_json subjects = nlohmann::ordered_json::array();
   for (const SubjectInfo& s : info.subjects) {
     subjects.push_back({{"id", s.id}, {"vertex_error_cm", s.vertex_error_cm}});
@@ -264,6 +290,12 @@ DatasetInfo DatasetInfoFromJson(std::string_view json_text, std::string_view sou
     info.image_pattern = io::String(*p, source, "image_pattern");
   if (const json* p = io::OptionalField(root, "mask_pattern"))
     info.mask_pattern = io::String(*p, source, "mask_pattern");
+  if (const json* b = io::OptionalField(root, "background_frames")) {
+    info.background_frames = static_cast<int>(
+        io::Integer(*b, source, "background_frames", 0, "an integer >= 0 (background plates per camera)"));
+  }
+  if (const json* p = io::OptionalField(root, "background_pattern"))
+    info.background_pattern = io::String(*p, source, "background_pattern");
   if (const json* subjects = io::OptionalField(root, "subjects")) {
     if (!subjects->is_array())
       io::Fail(source, "subjects", "expected an array, got " + io::Describe(*subjects));
@@ -354,6 +386,33 @@ cv::Mat Dataset::LoadMask(int camera, int frame) const {
   return mask;
 }
 
+std::vector<cv::Mat> Dataset::LoadFrame(int frame) const {
+  std::vector<cv::Mat> images;
+  for (int c = 0; c < NumCameras(); ++c) images.push_back(LoadImage(c, frame));
+  return images;
+}
+
+std::filesystem::path Dataset::BackgroundPath(int camera, int k) const {
+  CheckCameraPlate(info_, NumCameras(), camera, k, "Dataset::BackgroundPath");
+  return dir_ / DatasetInfo::ExpandPattern(info_.background_pattern, info_.camera_names[camera], k);
+}
+
+cv::Mat Dataset::LoadBackground(int camera, int k) const {
+  const fs::path path = BackgroundPath(camera, k);
+  const std::string what = "background plate (camera " + info_.camera_names[camera] + ", plate " +
+                           std::to_string(k) + " of " + std::to_string(info_.background_frames) +
+                           " declared in dataset.json)";
+  cv::Mat image = ReadImageFile(path, cv::IMREAD_COLOR, what);
+  CheckSize(image, calibration_.cameras[camera], path, what);
+  return image;
+}
+
+std::vector<cv::Mat> Dataset::LoadBackgroundFrame(int k) const {
+  std::vector<cv::Mat> images;
+  for (int c = 0; c < NumCameras(); ++c) images.push_back(LoadBackground(c, k));
+  return images;
+}
+
 bool Dataset::HasMasks() const {
   if (info_.num_frames == 0) return false;
   std::error_code ec;
@@ -421,7 +480,11 @@ std::string Dataset::Summary() const {
     s << "\n";
   }
   s << "  ground truth: " << (HasGroundTruth() ? kGroundTruthFile : "none")
-    << "; masks: " << (HasMasks() ? info_.mask_pattern : std::string("none")) << "\n";
+    << "; masks: " << (HasMasks() ? info_.mask_pattern : std::string("none"));
+  if (info_.background_frames > 0)
+    s << "; background plates: " << info_.background_frames << " per camera ("
+      << info_.background_pattern << ")";
+  s << "\n";
   if (!info_.generator.empty()) {
     std::string g = info_.generator;
     if (g.size() > 200) g = g.substr(0, 197) + "...";
@@ -438,9 +501,10 @@ DatasetCheck CheckDataset(const Dataset& dataset, const std::function<void(int, 
   const int num_cameras = dataset.NumCameras();
   const bool masks = dataset.HasMasks();
   const int per_frame = num_cameras * (masks ? 2 : 1);
-  const int total = info.num_frames * per_frame;
+  const int plates = info.background_frames * num_cameras;
+  const int total = info.num_frames * per_frame + plates;
   std::mutex mutex;
-  std::atomic<int> images{0}, mask_count{0};
+  std::atomic<int> images{0}, mask_count{0}, plate_count{0};
   // Chunks of frames, so that progress is reported from this thread.
   constexpr int kChunk = 8;
   for (int f0 = 0; f0 < info.num_frames; f0 += kChunk) {
@@ -463,10 +527,24 @@ DatasetCheck CheckDataset(const Dataset& dataset, const std::function<void(int, 
     });
     if (progress) progress(f1 * per_frame, total);
   }
+  for (int k0 = 0; k0 < plates; k0 += kChunk * num_cameras) {
+    const int k1 = std::min(plates, k0 + kChunk * num_cameras);
+    tbb::parallel_for(k0, k1, [&](int k) {
+      try {
+        dataset.LoadBackground(k % num_cameras, k / num_cameras);
+        ++plate_count;
+      } catch (const std::exception& e) {
+        std::lock_guard<std::mutex> lock(mutex);
+        check.problems.push_back(e.what());
+      }
+    });
+    if (progress) progress(info.num_frames * per_frame + k1, total);
+  }
   // Parallel order is arbitrary; sorted messages list files in order.
   std::sort(check.problems.begin(), check.problems.end());
   check.images_checked = images;
   check.masks_checked = mask_count;
+  check.backgrounds_checked = plate_count;
   if (dataset.HasGroundTruth()) {
     try {
       check.ground_truth_frames = static_cast<int>(dataset.LoadGroundTruth().size());
@@ -520,6 +598,13 @@ DatasetWriter::DatasetWriter(std::filesystem::path dir, DatasetInfo info, Calibr
     if (ec)
       throw std::runtime_error(first.parent_path().string() +
                                ": cannot create folder: " + ec.message());
+    if (info_.background_frames > 0) {
+      const fs::path plate = dir_ / DatasetInfo::ExpandPattern(info_.background_pattern, n, 0);
+      fs::create_directories(plate.parent_path(), ec);
+      if (ec)
+        throw std::runtime_error(plate.parent_path().string() +
+                                 ": cannot create folder: " + ec.message());
+    }
   }
 }
 
@@ -537,6 +622,24 @@ void DatasetWriter::WriteImage(int camera, int frame, const cv::Mat& image) cons
     throw std::invalid_argument("DatasetWriter::WriteImage: " + path.string() + ": image is " +
                                 SizeText(image.cols, image.rows) + " but camera " + cam.name() +
                                 " is " + SizeText(cam.width(), cam.height()));
+  }
+  EncodeAndWrite(path, image);
+}
+
+void DatasetWriter::WriteBackground(int camera, int k, const cv::Mat& image) const {
+  CheckCameraPlate(info_, static_cast<int>(calibration_.cameras.size()), camera, k,
+                   "DatasetWriter::WriteBackground");
+  const fs::path path =
+      dir_ / DatasetInfo::ExpandPattern(info_.background_pattern, info_.camera_names[camera], k);
+  if (image.depth() != CV_8U || (image.channels() != 1 && image.channels() != 3)) {
+    throw std::invalid_argument("DatasetWriter::WriteBackground: " + path.string() +
+                                ": expected an 8-bit image with 1 or 3 channels");
+  }
+  const sq::Camera& cam = calibration_.cameras[camera];
+  if (image.cols != cam.width() || image.rows != cam.height()) {
+    throw std::invalid_argument("DatasetWriter::WriteBackground: " + path.string() +
+                                ": image is " + SizeText(image.cols, image.rows) + " but camera " +
+                                cam.name() + " is " + SizeText(cam.width(), cam.height()));
   }
   EncodeAndWrite(path, image);
 }
@@ -606,6 +709,20 @@ void DatasetWriter::Finish() {
     throw std::runtime_error(dir_.string() + ": " + std::to_string(missing) +
                              " image(s) missing, first " + first_missing +
                              "; dataset.json not written");
+  }
+  for (int k = 0; k < info_.background_frames; ++k) {
+    for (const std::string& n : info_.camera_names) {
+      const fs::path p = dir_ / DatasetInfo::ExpandPattern(info_.background_pattern, n, k);
+      if (!fs::exists(p, ec)) {
+        if (missing++ == 0) first_missing = p.string();
+      }
+    }
+  }
+  if (missing > 0) {
+    throw std::runtime_error(dir_.string() + ": " + std::to_string(missing) +
+                             " background plate(s) missing (background_frames = " +
+                             std::to_string(info_.background_frames) + "), first " +
+                             first_missing + "; dataset.json not written");
   }
   for (SubjectInfo& s : info_.subjects)
     s.has_shape = fs::exists(dir_ / kShapesDir / (s.id + ".json"), ec);

@@ -6,6 +6,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <variant>
+#include <limits>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
@@ -206,6 +207,17 @@ void RecognitionModel::SetLikelihoods(exemplar::DensitySet set) {
     selection = exemplar::SelectionLikelihoods::FromDensitySet(likelihoods, static_cast<int>(tree->level(1).size()));
   has_render_classes = likelihoods.Find(RenderVerifier::kTargetDensity) &&
                        likelihoods.Find(RenderVerifier::kNonTargetDensity);
+  render_ratio = exemplar::MonotoneLogRatio();
+  render_prior_target = 0.5;
+  if (has_render_classes) {
+    render_ratio = exemplar::MonotoneLogRatio(likelihoods.Get(RenderVerifier::kTargetDensity),
+                                              likelihoods.Get(RenderVerifier::kNonTargetDensity));
+    const auto it = likelihoods.provenance().find(RenderVerifier::kPriorKey);
+    if (it != likelihoods.provenance().end()) {
+      const double p = std::atof(it->second.c_str());
+      if (p > 0 && p < 1) render_prior_target = p;
+    }
+  }
 }
 
 std::string RecognitionModel::Describe() const {
@@ -278,6 +290,17 @@ void Recogniser::Bootstrap(const FrameImageLoader& load, int first_frame, int nu
   preprocessor_->Bootstrap(load, first_frame, num_frames);
 }
 
+void Recogniser::Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames,
+                           const FrameImageLoader& load_plate, int num_plates) {
+  preprocessor_->Bootstrap(load, first_frame, num_frames, load_plate, num_plates);
+}
+
+void Recogniser::Bootstrap(const Dataset& dataset) {
+  const DatasetInfo& info = dataset.info();
+  Bootstrap([&](int f) { return dataset.LoadFrame(f); }, info.first_frame, info.num_frames,
+            [&](int k) { return dataset.LoadBackgroundFrame(k); }, dataset.NumBackgroundFrames());
+}
+
 std::vector<PersonView> Recogniser::MakeViews(const PersonBlob& blob) const {
   std::vector<PersonView> views;
   for (std::size_t v = 0; v < blob.crops.size(); ++v) {
@@ -305,6 +328,8 @@ PersonFrame Recogniser::MakePersonFrame(int frame, std::vector<PersonView> views
   f.match_likelihoods = model_.match ? &*model_.match : nullptr;
   f.selection_likelihoods = model_.selection ? &*model_.selection : nullptr;
   f.render_likelihoods = model_.has_render_classes ? &model_.likelihoods : nullptr;
+  f.render_ratio = model_.has_render_classes ? &model_.render_ratio : nullptr;
+  f.render_prior_target = model_.render_prior_target;
   f.foot_point = blob.foot_point;
   f.torso_cut_height = config_.preprocess.blobs.torso_cut_height;
   return f;
@@ -414,6 +439,55 @@ PersonRecord ToRecord(int id, const sq::BodyShape& shape, const std::vector<Hypo
   return r;
 }
 
+void StageReport::Add(const std::string& stage, const std::vector<Hypothesis>& ranked, const sq::BodyShape& shape,
+                      const sq::UpperBodyPose& truth) {
+  if (std::find(stages.begin(), stages.end(), stage) == stages.end()) stages.push_back(stage);
+  auto& s = sum[stage];
+  s.resize(k.size(), 0.0);
+  const int kmax = k.empty() ? 0 : *std::max_element(k.begin(), k.end());
+  const sq::PosedBody gt = sq::PoseBody(shape, truth);
+  const bool root_aligned = stage == "selection";
+  double best = std::numeric_limits<double>::infinity();
+  std::vector<double> best_at(k.size(), std::numeric_limits<double>::infinity());
+  for (int i = 0; i < std::min<int>(kmax, static_cast<int>(ranked.size())); ++i) {
+    sq::UpperBodyPose p = ranked[i].pose;
+    if (root_aligned) p.set_position(truth.position());
+    best = std::min(best, sq::PoseDistance(sq::PoseBody(shape, p), gt));
+    for (std::size_t j = 0; j < k.size(); ++j)
+      if (i + 1 <= k[j]) best_at[j] = best;
+  }
+  // An empty list (or fewer than K) keeps the best so far; no hypothesis
+  // at all counts as 1 m.
+  for (std::size_t j = 0; j < k.size(); ++j) {
+    double v = best_at[j];
+    if (!std::isfinite(v)) v = std::isfinite(best) ? best : 1.0;
+    s[j] += v;
+  }
+  const int n = ++count[stage];
+  mean_hypotheses[stage] += (static_cast<double>(ranked.size()) - mean_hypotheses[stage]) / n;
+}
+
+std::string StageReport::ToTable() const {
+  std::ostringstream o;
+  o << "best of top K after each stage, mean over person-frames (cm):\n| stage | hypotheses |";
+  for (int kk : k) o << " K=" << kk << " |";
+  o << "\n|---|---|";
+  for (std::size_t j = 0; j < k.size(); ++j) o << "---|";
+  o << "\n";
+  for (const auto& st : stages) {
+    const int n = count.at(st);
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.0f", mean_hypotheses.at(st));
+    o << "| " << st << " | " << buf << " |";
+    for (std::size_t j = 0; j < k.size(); ++j) {
+      std::snprintf(buf, sizeof buf, " %.1f |", 100.0 * sum.at(st)[j] / n);
+      o << buf;
+    }
+    o << "\n";
+  }
+  return o.str();
+}
+
 std::string RunSummary::ToString() const {
   std::ostringstream s;
   s << frames << " frames, " << people_records << " person records\n" << seconds.ToTable(frames);
@@ -432,24 +506,50 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
                                 std::to_string(info.first_frame) + ".." +
                                 std::to_string(info.first_frame + info.num_frames - 1) + ")");
   Recogniser rec(model, dataset.calibration(), options.config);
-  const auto load = [&](int f) {
-    std::vector<cv::Mat> images;
-    for (int c = 0; c < dataset.NumCameras(); ++c) images.push_back(dataset.LoadImage(c, f));
-    return images;
-  };
-  if (!options.use_true_masks) rec.Bootstrap(load, info.first_frame, info.num_frames);
+  const auto load = [&](int f) { return dataset.LoadFrame(f); };
+  if (!options.use_true_masks) rec.Bootstrap(dataset);
   RunSummary summary;
+  summary.stages.k = options.stage_report_k;
+  std::vector<FrameRecord> gt;
+  if (!options.stage_report_k.empty()) gt = dataset.LoadGroundTruth();
   std::vector<FrameRecord> records;
   const int total = last_excl - first;
   for (int f = first; f < last_excl; ++f) {
     const std::vector<cv::Mat> images = load(f);
+    // Stage report: the truth nearest to the person's blob.
+    const FrameRecord* truth = nullptr;
+    for (const FrameRecord& r : gt)
+      if (r.frame == f) truth = &r;
+    std::vector<std::pair<std::string, std::vector<Hypothesis>>> stage_lists;
+    std::vector<int> stage_person;
+    StageObserver observer;
+    if (truth) {
+      observer = [&](const std::string& stage, int person, const std::vector<Hypothesis>& h) {
+        stage_lists.emplace_back(stage, h);
+        stage_person.push_back(person);
+      };
+    }
     FrameResult fr;
     if (options.use_true_masks) {
       std::vector<cv::Mat> masks;
       for (int c = 0; c < dataset.NumCameras(); ++c) masks.push_back(dataset.LoadMask(c, f));
-      fr = rec.ProcessWithMasks(f, images, masks);
+      fr = rec.ProcessWithMasks(f, images, masks, observer);
     } else {
-      fr = rec.Process(f, images);
+      fr = rec.Process(f, images, observer);
+    }
+    for (std::size_t i = 0; i < stage_lists.size(); ++i) {
+      const int p = stage_person[i];
+      if (p >= static_cast<int>(fr.people.size())) continue;
+      const Eigen::Vector3d foot = fr.people[p].blob.foot_point;
+      const PersonRecord* best = nullptr;
+      double best_d = 0.75;
+      for (const PersonRecord& r : truth->people) {
+        const double d = (r.position.head<2>() - foot.head<2>()).norm();
+        if (d < best_d) best_d = d, best = &r;
+      }
+      if (!best) continue;
+      summary.stages.Add(stage_lists[i].first, stage_lists[i].second, model.shape,
+                         sq::UpperBodyPose(best->full_pose.vector().head<sq::kUpperBodyPoseDim>()));
     }
     FrameRecord record;
     record.frame = f;

@@ -137,6 +137,25 @@ void Preprocessor::Bootstrap(const FrameImageLoader& load, int first_frame, int 
   background_.Bootstrap(load, first_frame, num_frames);
 }
 
+void Preprocessor::BootstrapFromPlates(const FrameImageLoader& load_plate, int num_plates) {
+  if (!load_plate) throw std::invalid_argument("Preprocessor::BootstrapFromPlates: no plate loader");
+  background_.BootstrapFromPlates(
+      [&](int k) {
+        std::vector<cv::Mat> images = load_plate(k);
+        CheckImages(images, ("background plate " + std::to_string(k) + ", view").c_str());
+        return images;
+      },
+      num_plates);
+}
+
+void Preprocessor::Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames,
+                             const FrameImageLoader& load_plate, int num_plates) {
+  if (num_plates > 0)
+    BootstrapFromPlates(load_plate, num_plates);
+  else
+    Bootstrap(load, first_frame, num_frames);
+}
+
 void Preprocessor::CheckImages(const std::vector<cv::Mat>& images, const char* what) const {
   const auto& cams = cameras();
   if (images.size() != cams.size())

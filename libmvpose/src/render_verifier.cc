@@ -12,19 +12,6 @@
 namespace mvpose {
 namespace {
 
-double LogSumExp(double a, double b) {
-  const double m = std::max(a, b);
-  if (!std::isfinite(m)) return m;
-  return m + std::log(std::exp(a - m) + std::exp(b - m));
-}
-
-double PriorTarget(const exemplar::DensitySet* set) {
-  if (!set) return 0.5;
-  const auto it = set->provenance().find(RenderVerifier::kPriorKey);
-  if (it == set->provenance().end()) return 0.5;
-  const double p = std::atof(it->second.c_str());
-  return (p > 0 && p < 1) ? p : 0.5;
-}
 
 }  // namespace
 
@@ -79,22 +66,21 @@ RenderVerifier::RenderVerifier(RenderVerifierOptions options, const sq::BodyShap
 
 RenderVerifier::~RenderVerifier() = default;
 
-void RenderVerifier::ScoreFromViews(const exemplar::DensitySet* likelihoods, const std::vector<float>& scores,
-                                    Hypothesis* hyp) {
-  const exemplar::Density* target = likelihoods ? likelihoods->Find(kTargetDensity) : nullptr;
-  const exemplar::Density* nontarget = likelihoods ? likelihoods->Find(kNonTargetDensity) : nullptr;
+void RenderVerifier::ScoreFromViews(const PersonFrame& frame, const std::vector<float>& scores, Hypothesis* hyp) {
+  const exemplar::DensitySet* set = frame.render_likelihoods;
+  const exemplar::Density* target = set ? set->Find(kTargetDensity) : nullptr;
   double log_post = 0, log_lik = 0;
-  if (target && nontarget) {
-    const double prior = PriorTarget(likelihoods);
+  if (target && frame.render_ratio && !frame.render_ratio->empty()) {
+    const double log_prior_odds = std::log1p(-frame.render_prior_target) - std::log(frame.render_prior_target);
     for (float s : scores) {
       const double o = std::max(1e-3, static_cast<double>(s));
-      const double lt = target->LogPdf(o) + std::log(prior);
-      const double ln = nontarget->LogPdf(o) + std::log1p(-prior);
-      log_post += lt - LogSumExp(lt, ln);  // (M3), multiplied over views (M4)
-      log_lik += target->LogPdf(o);        // (M5)
+      // (M3): p(+|O) = 1 / (1 + p(-)/p(+) * p(O|-)/p(O|+)), multiplied over views (M4).
+      const double a = log_prior_odds - (*frame.render_ratio)(o);
+      log_post -= a > 30 ? a : std::log1p(std::exp(a));
+      log_lik += target->LogPdf(o);  // (M5)
     }
   } else {
-    // Untrained: a monotone stand-in (the negated mean score), documented.
+    // Untrained: a monotone stand-in (the negated sum of scores), documented.
     for (float s : scores) log_post -= s;
     log_lik = log_post;
   }
@@ -155,7 +141,7 @@ void RenderVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>* h
     for (const auto& cue : cues_)
       for (std::size_t c = 0; c < frame.views.size(); ++c)
         cue_sum += cue->LogTerm(frame, static_cast<int>(c), h, outlines[c]);
-    ScoreFromViews(frame.render_likelihoods, scores, &h);
+    ScoreFromViews(frame, scores, &h);
     h.log_score = h.log_render + cue_sum;
   });
   RankAndSuppress(hyps, 0.0, options_.max_keep);

@@ -121,12 +121,8 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
     recognisers.push_back(std::make_unique<Recogniser>(*model, ds.calibration(), options.config));
     Recogniser& rec = *recognisers.back();
     const DatasetInfo& info = ds.info();
-    const auto load = [&](int f) {
-      std::vector<cv::Mat> images;
-      for (int c = 0; c < ds.NumCameras(); ++c) images.push_back(ds.LoadImage(c, f));
-      return images;
-    };
-    if (!options.use_true_masks) rec.Bootstrap(load, info.first_frame, info.num_frames);
+    const auto load = [&](int f) { return ds.LoadFrame(f); };
+    if (!options.use_true_masks) rec.Bootstrap(ds);
     for (int f = info.first_frame; f < info.first_frame + info.num_frames; ++f) {
       const std::vector<cv::Mat> images = load(f);
       FramePreprocessing pre;

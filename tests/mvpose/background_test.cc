@@ -2,6 +2,7 @@
 // background, bootstrap for a subject present from the first frame.
 #include <vector>
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
@@ -29,12 +30,15 @@ class Sequence {
   static cv::Rect Subject(int f) { return cv::Rect(10 + 9 * f, 60, 40, 100); }
   static cv::Rect Shadow(int f) { return cv::Rect(10 + 9 * f + 40, 130, 30, 30); }
 
-  cv::Mat Frame(int f) {
+  cv::Mat Frame(int f) { return Render(Subject(f), Shadow(f)); }
+  // The subject at `subject` (empty = none) and its shadow at `shadow`.
+  cv::Mat Render(const cv::Rect& subject, const cv::Rect& shadow_rect,
+                 const cv::Scalar& colour = cv::Scalar(40, 190, 90)) {
     cv::Mat im;
     background_.convertTo(im, CV_32FC3);
-    cv::Mat shadow = im(Shadow(f) & cv::Rect(0, 0, kW, kH));
+    cv::Mat shadow = im(shadow_rect & cv::Rect(0, 0, kW, kH));
     shadow *= 0.6;
-    im(Subject(f) & cv::Rect(0, 0, kW, kH)).setTo(cv::Scalar(40, 190, 90));
+    im(subject & cv::Rect(0, 0, kW, kH)).setTo(colour);
     cv::Mat noise(kH, kW, CV_32FC3);
     cv::randn(noise, 0, 3.0);
     im += noise;
@@ -126,6 +130,103 @@ TEST(Background, BootstrapBackgroundIsTheEmptyScene) {
   // `clean` carries its own noise (sigma 3): compare means, not pixels.
   EXPECT_LT(cv::mean(diff)[0], 3.5);
   EXPECT_LT(cv::mean(diff(Sequence::Subject(3)))[0], 4.0);
+}
+
+// A subject that barely moves (1 px every 10 frames) for the whole
+// sequence, and plates of the empty scene (fresh noise each).
+cv::Rect StillSubject(int f) { return cv::Rect(120 + f / 10, 60, 40, 100); }
+std::vector<cv::Mat> StillFrames(Sequence& seq, int f) {
+  const cv::Rect shadow(120 + f / 10 + 40, 130, 30, 30);
+  return {seq.Render(StillSubject(f), shadow), seq.Render(StillSubject(f), shadow)};
+}
+std::vector<cv::Mat> Plate(Sequence& seq) { return {seq.Render({}, {}), seq.Render({}, {})}; }
+
+TEST(Background, PlatesHoldASubjectThatStandsStillWhereTheSequenceBootstrapCannot) {
+  Sequence seq(testing::TestSeed());
+  // The sequence's median is the subject wherever it stands: absorbed.
+  BackgroundModel from_sequence(2);
+  from_sequence.Bootstrap([&](int f) { return StillFrames(seq, f); }, 0, kFrames);
+  const double iou_sequence = IoU(from_sequence.Classify(StillFrames(seq, 0))[0], RectMask(StillSubject(0)));
+  EXPECT_LT(iou_sequence, 0.1);
+  // Plates: the subject is foreground from frame 0 on. Apply() learns at
+  // 1/min(2 n, history) with n = bootstrap_frames = 25 samples (the 5
+  // plates fed cyclically), so this unnaturally uniform subject keeps
+  // IoU > 0.95 for its first frames.
+  std::vector<std::vector<cv::Mat>> plates;
+  for (int k = 0; k < 5; ++k) plates.push_back(Plate(seq));
+  int calls = 0;
+  BackgroundModel from_plates(2);
+  from_plates.BootstrapFromPlates(
+      [&](int k) {
+        ++calls;
+        return plates.at(k);
+      },
+      5);
+  EXPECT_EQ(calls, 5);
+  for (int f = 0; f < 4; ++f) {
+    const double iou = IoU(from_plates.Apply(StillFrames(seq, f))[0], RectMask(StillSubject(f)));
+    EXPECT_GT(iou, 0.95) << "frame " << f;
+  }
+  // Why the plates are fed cyclically: learning only the 5 plates once
+  // leaves the rate at 1/min(2 n, history) = 1/12, and Apply() absorbs the
+  // subject after one frame.
+  BackgroundOptions once;
+  once.bootstrap_frames = 5;
+  BackgroundModel few_samples(2, once);
+  few_samples.BootstrapFromPlates([&](int k) { return plates.at(k); }, 5);
+  few_samples.Apply(StillFrames(seq, 0));
+  EXPECT_LT(IoU(few_samples.Apply(StillFrames(seq, 1))[0], RectMask(StillSubject(1))), 0.1);
+  // The background estimate is the plates' median: the empty scene.
+  ASSERT_EQ(from_plates.bootstrap_background().size(), 2u);
+  cv::Mat diff;
+  cv::absdiff(from_plates.bootstrap_background()[1], seq.Render({}, {}), diff);
+  EXPECT_LT(cv::mean(diff(StillSubject(0)))[0], 4.0);
+}
+
+TEST(Background, PlateOutliersAreCleanedByTheMedian) {
+  // A passer-by in one of 5 plates: fed cyclically it is 20 % of the
+  // learnt samples, above MOG2's 10 % (1 - background ratio), so without
+  // the median cleaning it becomes a background mode.
+  Sequence seq(testing::TestSeed());
+  const cv::Rect passer(200, 40, 30, 80);
+  const cv::Scalar colour(200, 60, 160);
+  std::vector<std::vector<cv::Mat>> plates;
+  for (int k = 0; k < 5; ++k)
+    plates.push_back(k == 2 ? std::vector<cv::Mat>{seq.Render(passer, {}, colour), seq.Render(passer, {}, colour)}
+                            : Plate(seq));
+  const std::vector<cv::Mat> frame = {seq.Render(passer, {}, colour), seq.Render(passer, {}, colour)};
+  auto found = [&](BackgroundBootstrap b) {
+    BackgroundOptions o;
+    o.bootstrap = b;
+    BackgroundModel model(2, o);
+    model.BootstrapFromPlates([&](int k) { return plates.at(k); }, 5);
+    return IoU(model.Classify(frame)[0], RectMask(passer));
+  };
+  EXPECT_GT(found(BackgroundBootstrap::kMedianCleaned), 0.95);
+  EXPECT_LT(found(BackgroundBootstrap::kLearningPass), 0.1);
+}
+
+TEST(Background, PlateBootstrapRejectsBadInput) {
+  BackgroundModel model(2);
+  const auto ok = [](int) { return std::vector<cv::Mat>(2, cv::Mat(kH, kW, CV_8UC3, cv::Scalar::all(90))); };
+  EXPECT_THROW(model.BootstrapFromPlates(ok, 0), std::invalid_argument);
+  EXPECT_THROW(model.BootstrapFromPlates(FrameImageLoader(), 3), std::invalid_argument);
+  auto message = [&](const FrameImageLoader& load) {
+    try {
+      model.BootstrapFromPlates(load, 3);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no exception");
+  };
+  EXPECT_THAT(message([](int) { return std::vector<cv::Mat>(1, cv::Mat(kH, kW, CV_8UC3)); }),
+              ::testing::HasSubstr("plate 0 has 1 images, expected 2"));
+  EXPECT_THAT(message([](int k) {
+                return std::vector<cv::Mat>(2, cv::Mat(k == 1 ? kH / 2 : kH, kW, CV_8UC3, cv::Scalar::all(90)));
+              }),
+              ::testing::HasSubstr("plate 1, view 0: size or type differs"));
+  EXPECT_THAT(message([](int) { return std::vector<cv::Mat>(2, cv::Mat()); }),
+              ::testing::HasSubstr("plate 0, view 0: expected a non-empty 8-bit"));
 }
 
 TEST(Background, RejectsBadInput) {

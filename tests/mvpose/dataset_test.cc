@@ -142,6 +142,11 @@ TEST(DatasetInfo, InvalidFieldsAreNamed) {
        "vertex_error_cm"},
       {"generator", [](DatasetInfo* i) { i->generator = "{not json"; },
        "generator is not valid JSON"},
+      {"plates", [](DatasetInfo* i) { i->background_frames = -1; }, "background_frames"},
+      {"plate pattern", [](DatasetInfo* i) { i->background_pattern = "bg/{camera}.png"; },
+       "background_pattern \"bg/{camera}.png\" lacks {frame}"},
+      {"plate pattern clash", [](DatasetInfo* i) { i->background_pattern = i->image_pattern; },
+       "background_pattern equals"},
   };
   for (const Case& c : cases) {
     DatasetInfo info = SmallInfo(0, 3);
@@ -231,6 +236,137 @@ TEST(Dataset, WriteOpenRoundTrip) {
   EXPECT_THROW(d.LoadImage(2, 5), std::invalid_argument);
   EXPECT_THROW(d.LoadImage(0, 8), std::invalid_argument);
   EXPECT_THROW(d.LoadImage(0, 4), std::invalid_argument);
+}
+
+TEST(DatasetInfo, BackgroundPlatesAreOptionalInTheJson) {
+  DatasetInfo info = SmallInfo(0, 4);
+  info.camera_names = {"cam0", "cam1"};
+  // Without plates dataset.json has no plate fields (older readers and
+  // files are unaffected) and reads back with none.
+  const std::string without = DatasetInfoToJson(info);
+  EXPECT_THAT(without, ::testing::Not(HasSubstr("background")));
+  EXPECT_EQ(DatasetInfoFromJson(without).background_frames, 0);
+  info.background_frames = 6;
+  info.background_pattern = "empty/{camera}_{frame}.png";
+  const DatasetInfo back = DatasetInfoFromJson(DatasetInfoToJson(info));
+  EXPECT_EQ(back.background_frames, 6);
+  EXPECT_EQ(back.background_pattern, "empty/{camera}_{frame}.png");
+  nlohmann::json j = nlohmann::json::parse(DatasetInfoToJson(info));
+  j["background_frames"] = -2;
+  EXPECT_THAT(RuntimeErrorOf([&] { DatasetInfoFromJson(j.dump(), "ds.json"); }),
+              HasSubstr("ds.json: background_frames: expected an integer >= 0"));
+  j["background_frames"] = "five";
+  EXPECT_THAT(RuntimeErrorOf([&] { DatasetInfoFromJson(j.dump(), "ds.json"); }),
+              HasSubstr("background_frames"));
+}
+
+// WriteSmallDataset plus 2 background plates per camera.
+std::vector<std::vector<cv::Mat>> WriteDatasetWithPlates(const fs::path& dir, std::mt19937& rng) {
+  const Calibration calib = SmallCalibration();
+  DatasetInfo info = SmallInfo(5, 3);
+  info.background_frames = 2;
+  DatasetWriter writer(dir, info, calib);
+  std::vector<std::vector<cv::Mat>> plates(2);
+  for (int c = 0; c < 2; ++c) {
+    for (int f = 5; f < 8; ++f) writer.WriteImage(c, f, RandomImage(calib.cameras[c], rng));
+    for (int k = 0; k < 2; ++k) {
+      plates[c].push_back(RandomImage(calib.cameras[c], rng));
+      writer.WriteBackground(c, k, plates[c].back());
+    }
+  }
+  writer.Finish();
+  return plates;
+}
+
+TEST(Dataset, BackgroundPlatesRoundTrip) {
+  TempDir dir;
+  std::mt19937 rng(testing::TestSeed());
+  const auto plates = WriteDatasetWithPlates(dir.path(), rng);
+  EXPECT_TRUE(fs::exists(dir.path() / "background" / "cam0" / "000001.png"));
+  const Dataset d = Dataset::Open(dir.path());
+  ASSERT_EQ(d.NumBackgroundFrames(), 2);
+  EXPECT_EQ(d.BackgroundPath(1, 1), dir.path() / "background" / "cam1" / "000001.png");
+  for (int c = 0; c < 2; ++c)
+    for (int k = 0; k < 2; ++k) EXPECT_TRUE(SameImage(d.LoadBackground(c, k), plates[c][k]));
+  const std::vector<cv::Mat> views = d.LoadBackgroundFrame(1);
+  ASSERT_EQ(views.size(), 2u);
+  EXPECT_TRUE(SameImage(views[1], plates[1][1]));
+  EXPECT_EQ(d.LoadFrame(6).size(), 2u);
+  EXPECT_THAT(d.Summary(), HasSubstr("background plates: 2 per camera"));
+  EXPECT_THROW(d.LoadBackground(0, 2), std::invalid_argument);
+  EXPECT_THROW(d.LoadBackground(0, -1), std::invalid_argument);
+  EXPECT_THROW(d.LoadBackground(2, 0), std::invalid_argument);
+  const DatasetCheck check = CheckDataset(d);
+  EXPECT_TRUE(check.ok()) << (check.problems.empty() ? "" : check.problems[0]);
+  EXPECT_EQ(check.backgrounds_checked, 4);
+  EXPECT_EQ(check.images_checked, 6);
+}
+
+TEST(Dataset, DatasetWithoutPlatesStillOpens) {
+  TempDir dir;
+  std::mt19937 rng(testing::TestSeed());
+  WriteSmallDataset(dir.path(), rng);
+  const Dataset d = Dataset::Open(dir.path());
+  EXPECT_EQ(d.NumBackgroundFrames(), 0);
+  try {
+    d.LoadBackground(0, 0);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("background plate 0 out of range [0, 0)"));
+  }
+  EXPECT_THAT(d.Summary(), ::testing::Not(HasSubstr("background plates")));
+  EXPECT_EQ(CheckDataset(d).backgrounds_checked, 0);
+  // A dataset.json of an older writer (no plate fields at all) as well.
+  nlohmann::json j = nlohmann::json::parse(ReadText(dir.path() / "dataset.json"));
+  ASSERT_FALSE(j.contains("background_frames"));
+  j.erase("first_frame");
+  WriteText(dir.path() / "dataset.json", j.dump());
+  EXPECT_EQ(Dataset::Open(dir.path()).NumBackgroundFrames(), 0);
+}
+
+TEST(Dataset, BadBackgroundPlatesAreNamed) {
+  TempDir dir;
+  std::mt19937 rng(testing::TestSeed());
+  WriteDatasetWithPlates(dir.path(), rng);
+  const Dataset d = Dataset::Open(dir.path());
+  const fs::path missing = dir.path() / "background" / "cam1" / "000000.png";
+  const fs::path corrupt = dir.path() / "background" / "cam0" / "000001.png";
+  fs::remove(missing);
+  WriteText(corrupt, ReadText(corrupt).substr(0, 40));
+  EXPECT_THAT(RuntimeErrorOf([&] { d.LoadBackground(1, 0); }),
+              HasSubstr(missing.string() + ": background plate (camera " + d.info().camera_names[1] +
+                        ", plate 0 of 2 declared in dataset.json) not found"));
+  EXPECT_THAT(RuntimeErrorOf([&] { d.LoadBackground(0, 1); }),
+              HasSubstr(corrupt.string() + ": cannot decode background plate"));
+  EXPECT_THAT(RuntimeErrorOf([&] { d.LoadBackgroundFrame(0); }), HasSubstr(missing.string()));
+  const DatasetCheck check = CheckDataset(d);
+  ASSERT_EQ(check.problems.size(), 2u);
+  EXPECT_THAT(check.problems[0], HasSubstr(corrupt.string()));
+  EXPECT_THAT(check.problems[1], HasSubstr(missing.string()));
+  EXPECT_EQ(check.backgrounds_checked, 2);
+  EXPECT_EQ(check.images_checked, 6);
+}
+
+TEST(Dataset, FinishRefusesMissingPlates) {
+  TempDir dir;
+  std::mt19937 rng(testing::TestSeed());
+  const Calibration calib = SmallCalibration();
+  DatasetInfo info = SmallInfo(0, 1);
+  info.background_frames = 2;
+  DatasetWriter writer(dir.path(), info, calib);
+  for (int c = 0; c < 2; ++c) writer.WriteImage(c, 0, RandomImage(calib.cameras[c], rng));
+  writer.WriteBackground(0, 0, RandomImage(calib.cameras[0], rng));
+  writer.WriteBackground(0, 1, RandomImage(calib.cameras[0], rng));
+  writer.WriteBackground(1, 1, RandomImage(calib.cameras[1], rng));
+  EXPECT_THAT(RuntimeErrorOf([&] { writer.Finish(); }),
+              HasSubstr("1 background plate(s) missing (background_frames = 2), first " +
+                        (dir.path() / "background" / "cam1" / "000000.png").string()));
+  EXPECT_FALSE(fs::exists(dir.path() / "dataset.json"));
+  EXPECT_THROW(writer.WriteBackground(1, 2, RandomImage(calib.cameras[1], rng)), std::invalid_argument);
+  EXPECT_THROW(writer.WriteBackground(1, 0, cv::Mat(3, 3, CV_8UC3)), std::invalid_argument);
+  writer.WriteBackground(1, 0, RandomImage(calib.cameras[1], rng));
+  writer.Finish();
+  EXPECT_EQ(Dataset::Open(dir.path()).NumBackgroundFrames(), 2);
 }
 
 TEST(Dataset, BadImagesAreNamed) {

@@ -299,6 +299,87 @@ TEST_F(SceneTest, ProcessRejectsBadInput) {
   EXPECT_EQ(fp.occupied_voxels, 0);
 }
 
+// Mean IoU over all frames and views of the background-subtraction masks
+// (Process()) with the true foreground masks.
+double MeanForegroundIoU(const Dataset& ds, Preprocessor* pre) {
+  double sum = 0;
+  int n = 0;
+  for (int f = ds.info().first_frame; f < ds.info().first_frame + ds.info().num_frames; ++f) {
+    const FramePreprocessing fp = pre->Process(f, ds.LoadFrame(f));
+    for (int c = 0; c < ds.NumCameras(); ++c) {
+      const cv::Mat truth = ds.LoadMask(c, f);
+      const double u = cv::countNonZero(truth | fp.foreground[c]);
+      sum += u > 0 ? cv::countNonZero(truth & fp.foreground[c]) / u : 1.0;
+      ++n;
+    }
+  }
+  return sum / n;
+}
+
+// 40 frames at 20 fps (2 s): the subject covers most of its pixels in most
+// frames, so the median of the sequence holds much of it and the model
+// learns it as background; plates of the empty scene do not depend on how
+// the subject moves.
+TEST_F(SceneTest, PlatesBeatTheSequenceBootstrapForASubjectThatBarelyMoves) {
+  const Dataset ds = Scene(1, 390, 290, 40, /*fps=*/20.0);
+  ASSERT_EQ(ds.NumBackgroundFrames(), SynthOptions().background_frames);
+  // The premise: the subject's torso stays within a small area.
+  const std::vector<FrameRecord> gt = ds.LoadGroundTruth();
+  const Eigen::Vector3d start = gt.front().people.at(0).LocationOf(sq::Location::kTorsoCentre);
+  double travel = 0;
+  for (const FrameRecord& r : gt)
+    travel = std::max(travel, (r.people.at(0).LocationOf(sq::Location::kTorsoCentre) - start).head<2>().norm());
+  const auto load = [&](int f) { return ds.LoadFrame(f); };
+  const auto plates = [&](int k) { return ds.LoadBackgroundFrame(k); };
+  const PreprocessOptions o = SceneOptions();
+  Preprocessor from_sequence(ds.calibration().cameras, o);
+  from_sequence.Bootstrap(load, ds.info().first_frame, ds.info().num_frames);
+  const double iou_sequence = MeanForegroundIoU(ds, &from_sequence);
+  Preprocessor from_plates(ds.calibration().cameras, o);
+  from_plates.Bootstrap(load, ds.info().first_frame, ds.info().num_frames, plates, ds.NumBackgroundFrames());
+  const double iou_plates = MeanForegroundIoU(ds, &from_plates);
+  std::printf("[ plates ] torso travel %.2f m; mean foreground IoU: sequence bootstrap %.3f, plates %.3f\n",
+              travel, iou_sequence, iou_plates);
+  EXPECT_LT(travel, 1.0);
+  EXPECT_GT(iou_plates, iou_sequence + 0.15);
+  EXPECT_GT(iou_plates, 0.6);
+}
+
+TEST_F(SceneTest, BootstrapUsesPlatesOnlyWhenThereAreSome) {
+  const Dataset ds = Scene(1, 390, 290, 30);
+  ASSERT_GT(ds.NumBackgroundFrames(), 0);
+  const auto load = [&](int f) { return ds.LoadFrame(f); };
+  const auto plates = [&](int k) { return ds.LoadBackgroundFrame(k); };
+  const auto& cams = ds.calibration().cameras;
+  auto same = [](const std::vector<cv::Mat>& a, const std::vector<cv::Mat>& b) {
+    if (a.size() != b.size() || a.empty()) return false;
+    for (std::size_t v = 0; v < a.size(); ++v)
+      if (cv::norm(a[v], b[v], cv::NORM_INF) != 0) return false;
+    return true;
+  };
+  Preprocessor seq(cams), plate(cams), choose0(cams), choose(cams);
+  seq.Bootstrap(load, 0, ds.info().num_frames);
+  plate.BootstrapFromPlates(plates, ds.NumBackgroundFrames());
+  int plate_calls = 0;
+  choose0.Bootstrap(load, 0, ds.info().num_frames, [&](int k) { ++plate_calls; return plates(k); }, 0);
+  EXPECT_EQ(plate_calls, 0);
+  int frame_calls = 0;
+  choose.Bootstrap([&](int f) { ++frame_calls; return load(f); }, 0, ds.info().num_frames, plates,
+                   ds.NumBackgroundFrames());
+  EXPECT_EQ(frame_calls, 0);
+  EXPECT_TRUE(same(choose0.background().bootstrap_background(), seq.background().bootstrap_background()));
+  EXPECT_TRUE(same(choose.background().bootstrap_background(), plate.background().bootstrap_background()));
+  EXPECT_FALSE(same(plate.background().bootstrap_background(), seq.background().bootstrap_background()));
+  // Plates of the wrong size are refused, naming the plate.
+  Preprocessor bad(cams);
+  try {
+    bad.BootstrapFromPlates([&](int) { return std::vector<cv::Mat>(cams.size(), cv::Mat(10, 10, CV_8UC3)); }, 2);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("background plate 0"), std::string::npos) << e.what();
+  }
+}
+
 // The full-size reference rig (780 x 580), for the timings per stage.
 TEST_F(SceneTest, DISABLED_FullSizeTiming) {
   const Dataset ds = Scene(1, 780, 580, 30);

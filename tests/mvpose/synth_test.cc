@@ -62,6 +62,7 @@ SynthOptions Small(const fs::path& out) {
   o.width = 320;
   o.height = 240;
   o.threads = 2;
+  o.background_frames = 2;  // fewer than the default, for speed
   return o;
 }
 
@@ -87,15 +88,17 @@ TEST(Synth, SameOptionsGiveByteIdenticalFilesWhateverTheThreadCount) {
   a.lighting = 2;
   a.people = 2;
   a.frames = 4;
+  a.background_frames = 3;
   SynthOptions b = a;
   b.out_dir = TempDir("det_b");
   b.threads = 1;
   GenerateScene(a);
   GenerateScene(b);
   const auto fa = AllFiles(a.out_dir), fb = AllFiles(b.out_dir);
-  // 3 cameras x 4 frames x (image + mask) + dataset, calibration, ground
-  // truth and two shapes.
-  EXPECT_EQ(fa.size(), 3u * 4u * 2u + 5u);
+  // 3 cameras x (4 frames x (image + mask) + 3 background plates) +
+  // dataset, calibration, ground truth and two shapes.
+  EXPECT_EQ(fa.size(), 3u * (4u * 2u + 3u) + 5u);
+  EXPECT_TRUE(fa.count("background/cam2/000002.png"));
   ASSERT_EQ(fa.size(), fb.size());
   for (const auto& [name, bytes] : fa) {
     ASSERT_TRUE(fb.count(name)) << name;
@@ -108,6 +111,65 @@ TEST(Synth, SameOptionsGiveByteIdenticalFilesWhateverTheThreadCount) {
   GenerateScene(c);
   EXPECT_NE(ReadBytes(a.out_dir / "cam0" / "000000.png"),
             ReadBytes(c.out_dir / "cam0" / "000000.png"));
+  EXPECT_NE(ReadBytes(a.out_dir / "background" / "cam0" / "000000.png"),
+            ReadBytes(c.out_dir / "background" / "cam0" / "000000.png"));
+}
+
+// Sum over the channels of max(a - b, 0) (`brighter`) or |a - b| per pixel.
+cv::Mat ChannelSumDiff(const cv::Mat& a, const cv::Mat& b, bool brighter) {
+  cv::Mat diff, sum;
+  if (brighter)
+    cv::subtract(a, b, diff);  // saturates at 0
+  else
+    cv::absdiff(a, b, diff);
+  cv::transform(diff, sum, cv::Matx13f(1, 1, 1));
+  return sum;
+}
+
+TEST(Synth, BackgroundPlatesShowTheEmptySceneJustBeforeTheSequence) {
+  SynthOptions o = Small(TempDir("plates"));
+  o.clutter = 1;  // no passers-by, who are not in the plates either
+  o.frames = 2;
+  o.background_frames = 4;
+  const SynthSummary s = GenerateScene(o);
+  EXPECT_EQ(s.background_frames, 4);
+  const Dataset d = Dataset::Open(o.out_dir);
+  ASSERT_EQ(d.NumBackgroundFrames(), 4);
+  EXPECT_EQ(nlohmann::json::parse(d.info().generator)["background_frames"], 4);
+  for (int c = 0; c < d.NumCameras(); ++c) {
+    for (int k = 0; k < 4; ++k)
+      EXPECT_NE(std::find(s.written_files.begin(), s.written_files.end(), d.BackgroundPath(c, k)),
+                s.written_files.end());
+    // The last plate (frame -1) against frame 0: the same scene, lighting
+    // and blur, independent noise (sigma 3 per channel: the channel sum of
+    // the difference of two noisy pixels has sigma ~ 7.3, so > 40 is a
+    // 5-sigma event), except where the subject stands and where its shadow
+    // darkens frame 0. Outside the (blur-dilated) silhouette frame 0 may
+    // thus be darker than the plate but never brighter.
+    const cv::Mat plate = d.LoadBackground(c, 3), image = d.LoadImage(c, 0);
+    const cv::Mat mask = d.LoadMask(c, 0);
+    ASSERT_GT(cv::countNonZero(mask), 200) << "camera " << c;
+    cv::Mat near_subject;
+    cv::dilate(mask, near_subject, cv::Mat::ones(5, 5, CV_8U));
+    const cv::Mat brighter = ChannelSumDiff(image, plate, true) > 40;
+    const cv::Mat changed = ChannelSumDiff(image, plate, false) > 40;
+    const double outside = cv::countNonZero(brighter & ~near_subject) /
+                           static_cast<double>(cv::countNonZero(~near_subject));
+    const double inside = cv::countNonZero(changed & mask) / static_cast<double>(cv::countNonZero(mask));
+    EXPECT_LT(outside, 0.002) << "camera " << c;
+    EXPECT_GT(inside, 0.6) << "camera " << c;
+    // Consecutive plates differ by their noise.
+    EXPECT_GT(cv::norm(d.LoadBackground(c, 2), plate, cv::NORM_L1), 0);
+  }
+  // No plates: no folder, and dataset.json as before.
+  SynthOptions none = o;
+  none.out_dir = TempDir("no_plates");
+  none.background_frames = 0;
+  GenerateScene(none);
+  EXPECT_FALSE(fs::exists(none.out_dir / "background"));
+  EXPECT_EQ(Dataset::Open(none.out_dir).NumBackgroundFrames(), 0);
+  // The sequence itself does not depend on the plates.
+  EXPECT_EQ(ReadBytes(o.out_dir / "cam1" / "000001.png"), ReadBytes(none.out_dir / "cam1" / "000001.png"));
 }
 
 TEST(Synth, GroundTruthLocationsProjectIntoTheTrueForeground) {
@@ -220,6 +282,9 @@ TEST(Synth, InvalidOptionsAreRejectedWithClearMessages) {
   o = good;
   o.frames = 0;
   EXPECT_THAT(message(o), HasSubstr("frames = 0"));
+  o = good;
+  o.background_frames = -1;
+  EXPECT_THAT(message(o), HasSubstr("background_frames = -1"));
   o = good;
   o.cameras = "ring:1";
   EXPECT_THAT(message(o), HasSubstr("ring:N"));

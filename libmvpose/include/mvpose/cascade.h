@@ -83,6 +83,8 @@ struct PersonFrame {
   const exemplar::MatchLikelihoods* match_likelihoods = nullptr;
   const exemplar::SelectionLikelihoods* selection_likelihoods = nullptr;
   const exemplar::DensitySet* render_likelihoods = nullptr;  // "render.target", "render.nontarget"
+  const exemplar::MonotoneLogRatio* render_ratio = nullptr;  // their non-increasing log ratio
+  double render_prior_target = 0.5;                          // p(+) of (M3)
   Eigen::Vector3d foot_point = Eigen::Vector3d::Zero();  // from the carved blob
   double torso_cut_height = 0.7;  // h_torso: image evidence exists only above it
 };
@@ -174,8 +176,7 @@ class RenderVerifier : public Verifier {
   std::vector<float> Scores(const PersonFrame& frame, const sq::UpperBodyPose& pose,
                             std::vector<std::vector<exemplar::EdgePoint>>* outlines = nullptr) const;
   // Fills log_render (M4) and log_likelihood (M5) from scores.
-  static void ScoreFromViews(const exemplar::DensitySet* likelihoods, const std::vector<float>& scores,
-                             Hypothesis* hyp);
+  static void ScoreFromViews(const PersonFrame& frame, const std::vector<float>& scores, Hypothesis* hyp);
   // Names of the verification classes in a DensitySet, and the provenance
   // key of the prior p(+).
   static constexpr const char* kTargetDensity = "render.target";

@@ -26,7 +26,16 @@ namespace mvpose {
 // (method/overview.md and the stage notes). Readable from a JSON object of
 // "key": value pairs and overridable by Set("key", "value") (`--set`).
 struct PipelineConfig {
-  PreprocessOptions preprocess;
+  // The reference values, except N_VoxelThresh: 5000 voxels (0.33 m^3) is
+  // above the visual hull of one person carved from 3 views here (1500 -
+  // 4000 voxels), so the default is 1000 voxels (0.067 m^3, the volume of a
+  // 65 kg body: no person's hull is smaller).
+  static PreprocessOptions DefaultPreprocess() {
+    PreprocessOptions p;
+    p.blobs.min_voxels = 1000;
+    return p;
+  }
+  PreprocessOptions preprocess = DefaultPreprocess();
   exemplar::FeatureOptions features;
   GeneratorOptions generator;
   ExemplarVerifierOptions exemplar_verifier;
@@ -57,6 +66,8 @@ struct RecognitionModel {
   std::optional<exemplar::MatchLikelihoods> match;
   std::optional<exemplar::SelectionLikelihoods> selection;
   bool has_render_classes = false;
+  exemplar::MonotoneLogRatio render_ratio;
+  double render_prior_target = 0.5;
 
   static std::filesystem::path LikelihoodsPathFor(const std::filesystem::path& tree_file);
   // Opens the tree (refusing one built for another shape unless allowed)
@@ -97,6 +108,11 @@ class Recogniser {
   ~Recogniser();
 
   void Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames);
+  // With empty-scene plates (used when num_plates > 0; docs/datasets.md).
+  void Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames, const FrameImageLoader& load_plate,
+                 int num_plates);
+  // The dataset's plates if it has them, else its frames.
+  void Bootstrap(const Dataset& dataset);
   FrameResult Process(int frame, const std::vector<cv::Mat>& images, const StageObserver& observer = {});
   // The same from given foreground masks (no background model).
   FrameResult ProcessWithMasks(int frame, const std::vector<cv::Mat>& images,
@@ -139,12 +155,30 @@ struct RunOptions {
   int candidates = 0;         // --candidates K
   int first_frame = -1, num_frames = -1;  // -1 = the whole dataset
   bool use_true_masks = false;  // diagnostics: the dataset's masks instead of background subtraction
+  // With ground truth: the error of the best among the top K after each
+  // stage (the reference's Fig. 3.13), for these K.
+  std::vector<int> stage_report_k;
+};
+
+// Best-of-top-K pose error per stage (Fig. 3.13): mean over person-frames
+// of min_{k < K} d_x(hypothesis k, truth), metres. Before a 3D position
+// exists (after pose selection) hypotheses are compared root-aligned.
+struct StageReport {
+  std::vector<int> k;
+  std::vector<std::string> stages;                 // in cascade order
+  std::map<std::string, std::vector<double>> sum;  // per stage, per K
+  std::map<std::string, int> count;
+  std::map<std::string, double> mean_hypotheses;   // mean list length
+  void Add(const std::string& stage, const std::vector<Hypothesis>& ranked, const sq::BodyShape& shape,
+           const sq::UpperBodyPose& truth);
+  std::string ToTable() const;  // cm
 };
 
 struct RunSummary {
   int frames = 0;
   int people_records = 0;
   StageTimings seconds;
+  StageReport stages;  // filled if RunOptions::stage_report_k is set
   std::string ToString() const;
 };
 

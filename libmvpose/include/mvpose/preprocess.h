@@ -79,7 +79,7 @@ struct BackgroundOptions {
 };
 
 // Supplies the images (one per view, BGR or grey, in calibration order) of a
-// frame; used by the bootstrap learning pass.
+// frame (or of a background plate); used by the bootstrap learning pass.
 using FrameImageLoader = std::function<std::vector<cv::Mat>(int frame)>;
 
 class BackgroundModel {
@@ -95,6 +95,24 @@ class BackgroundModel {
   // Resets the models first. Throws std::invalid_argument for a wrong number
   // of images or inconsistent sizes.
   void Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames);
+
+  // Bootstrap from background plates: `count` (>= 1) images per view of
+  // the empty scene, plates 0 .. count - 1 returned by `load_plate` (e.g.
+  // Dataset::LoadBackgroundFrame). Unlike Bootstrap() it needs no
+  // assumption on how the subject moves, so it also holds a subject that
+  // stands still for the whole sequence. Resets the models; the background
+  // estimate (bootstrap_background()) and the running estimate are the
+  // plates' per-pixel median; the MOG2 models are fed the plates cyclically
+  // until max(count, options().bootstrap_frames) samples have been learnt
+  // (few plates would otherwise leave the automatic learning rate
+  // 1/min(2 n, history) high, so that a subject standing still would soon
+  // be absorbed). With kMedianCleaned, plate pixels that differ from the
+  // median by more than bootstrap_outlier_threshold are replaced by it (a
+  // passer-by in one plate is not learnt); with kNone or kLearningPass the
+  // plates are learnt as they are. At most max(bootstrap_frames, 1) plates
+  // (spread evenly) are used. Throws std::invalid_argument for count < 1,
+  // no loader, a wrong number of images or inconsistent sizes.
+  void BootstrapFromPlates(const FrameImageLoader& load_plate, int count);
 
   // Foreground masks of one frame (one image per view) and the model update
   // with options().learning_rate. Shadows (MOG2 value 127) become 0.
@@ -363,8 +381,17 @@ class Preprocessor {
   // Throws std::invalid_argument for fewer than 2 cameras or invalid options.
   Preprocessor(std::vector<sq::Camera> cameras, const PreprocessOptions& options = {});
 
-  // Background bootstrap (BackgroundModel::Bootstrap).
+  // Background bootstrap from the sequence (BackgroundModel::Bootstrap).
   void Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames);
+  // Background bootstrap from plates of the empty scene
+  // (BackgroundModel::BootstrapFromPlates); the plates must have the
+  // cameras' sizes (std::invalid_argument).
+  void BootstrapFromPlates(const FrameImageLoader& load_plate, int num_plates);
+  // From the plates if num_plates > 0 (a dataset's NumBackgroundFrames()),
+  // else from the sequence: the call for a dataset whether or not it has
+  // plates. `load` is not called when plates are used.
+  void Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames,
+                 const FrameImageLoader& load_plate, int num_plates);
 
   // One frame: images in calibration order, each of its camera's size (BGR
   // or grey). Frames should be passed in temporal order (the background

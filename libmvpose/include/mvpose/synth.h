@@ -3,8 +3,8 @@
 // textured clothing, a cluttered station platform with background people
 // and a passing train, lighting drift, cast shadows and sensor noise, ray
 // cast with Embree. Output: a dataset folder (dataset.h) with images,
-// true-foreground masks, ground truth, the subjects' shapes and the
-// generator settings. Deterministic: equal options give byte-identical
+// true-foreground masks, background plates of the empty scene, ground
+// truth, the subjects' shapes and the generator settings. Deterministic: equal options give byte-identical
 // files. docs/synthetic-scenes.md explains every knob.
 #pragma once
 
@@ -40,6 +40,11 @@ struct SynthOptions {
   double shape_spread_cm = 5.0;
   double fps = 20.0;
   bool write_masks = true;
+  // Background plates per camera (0..1000): images of the empty platform
+  // (no subjects, no passers-by, no train) at the frames -B .. -1 just
+  // before the sequence, with the same cameras, lighting drift, blur and
+  // sensor noise (background/<camera>/<k:06d>.png).
+  int background_frames = 5;
   // Remove the files of a previous dataset in out_dir first; without it a
   // non-empty out_dir is refused.
   bool overwrite = false;
@@ -83,6 +88,8 @@ struct SynthSummary {
   int lighting = 0;
   int background_people = 0;
   bool train = false;
+  int background_frames = 0;            // plates per camera
+
   std::int64_t triangles = 0;           // distinct triangles in the scene
   double setup_seconds = 0;             // shapes, motion, meshes, BVHs
   double render_seconds = 0;            // ray casting, shading, encoding, writing

@@ -190,7 +190,8 @@ void PrepareOutputFolder(const SynthOptions& o) {
     const bool camera_dir =
         name.size() > 3 && name.rfind("cam", 0) == 0 &&
         std::all_of(name.begin() + 3, name.end(), [](unsigned char c) { return std::isdigit(c); });
-    if (camera_dir || name == "masks" || name == "shapes" || name == "dataset.json" ||
+    if (camera_dir || name == "masks" || name == "background" || name == "shapes" ||
+        name == "dataset.json" ||
         name == "calibration.json" || name == "groundtruth.jsonl") {
       fs::remove_all(e.path(), ec);
       if (ec) throw std::runtime_error(e.path().string() + ": cannot remove: " + ec.message());
@@ -340,6 +341,10 @@ bool SynthOptions::IsValid(std::string* why) const {
   }
   if (!std::isfinite(fps) || fps <= 0 || fps > 240)
     return fail("fps = " + Num(fps) + ": expected (0, 240]");
+  if (background_frames < 0 || background_frames > 1000) {
+    return fail("background_frames = " + std::to_string(background_frames) +
+                ": expected 0..1000 background plates per camera");
+  }
   if (threads < 0 || threads > 1024)
     return fail("threads = " + std::to_string(threads) + ": expected 0 (all) .. 1024");
   return true;
@@ -363,6 +368,7 @@ std::string SynthOptions::ToJson() const {
   j["blur_sigma"] = blur_sigma;
   j["people"] = people;
   j["shape_spread_cm"] = shape_spread_cm;
+  j["background_frames"] = background_frames;
   j["vertex_error_band_cm"] = {kVertexErrorBandLow * shape_spread_cm,
                                kVertexErrorBandHigh * shape_spread_cm};
   return j.dump();
@@ -376,7 +382,7 @@ std::string SynthSummary::ToString() const {
     << "  frames " << frames << " x cameras " << cameras << " at " << width << "x" << height
     << ", clutter " << clutter << ", lighting " << lighting << ", background people "
     << background_people << ", train " << (train ? "yes" : "no") << ", triangles " << triangles
-    << "\n";
+    << ", background plates " << background_frames << "\n";
   for (const SynthSubjectSummary& p : subjects) {
     s << "  " << p.id << ": vertex error " << p.vertex_error_cm << " cm, surface beyond the model "
       << p.surface_deviation_cm << " cm, stature " << p.stature_m << " m, fit residual mean "
@@ -553,6 +559,7 @@ SynthSummary GenerateScene(const SynthOptions& options,
   DatasetInfo info;
   info.fps = options.fps;
   info.num_frames = frames;
+  info.background_frames = options.background_frames;
   for (const sq::Camera& c : cameras) info.camera_names.push_back(c.name());
   for (int k = 0; k < num_subjects; ++k) {
     SubjectInfo s;
@@ -650,6 +657,56 @@ SynthSummary GenerateScene(const SynthOptions& options,
         },
         tbb::simple_partitioner());
   });
+
+  // The background plates: the static scene at the frames -B .. -1 before
+  // the sequence (lighting and noise continue the sequence's), without the
+  // subjects, the passers-by and the train. Workers keep their forks; the
+  // plates disable the moving instances in them.
+  const int plates = options.background_frames;
+  if (plates > 0) {
+    int plates_done = 0;  // guarded by progress_mutex
+    report("rendering background plates", 0, plates);
+    arena.execute([&] {
+      tbb::parallel_for(
+          tbb::blocked_range<int>(0, plates, 1),
+          [&](const tbb::blocked_range<int>& range) {
+            tbb::this_task_arena::isolate([&] {
+              std::unique_ptr<Worker>& w = workers.local();
+              if (!w) w.reset(new Worker{master.Fork(), static_mesh_from_world});
+              for (const auto& parts : person_instances)
+                for (int id : parts) w->scene.SetEnabled(id, false);
+              for (int id : train_instances) w->scene.SetEnabled(id, false);
+              w->scene.Commit();
+              for (int k = range.begin(); k < range.end(); ++k) {
+                const int frame = k - plates;  // negative: before the sequence
+                const double time = frame / options.fps;
+                synth::RenderInput in;
+                in.people = &people;
+                in.instances = &infos;
+                in.mesh_from_world = &w->mesh_from_world;
+                in.light = synth::LightAt(lighting, time, frame);
+                in.clutter = options.clutter;
+                in.frame = frame;
+                in.noise_seed = StreamSeed(options.seed, Stream::kNoise);
+                in.noise_sigma = options.noise_sigma;
+                in.blur_sigma = options.blur_sigma;
+                for (int c = 0; c < num_cameras; ++c) {
+                  in.camera = c;
+                  cv::Mat image, mask;
+                  synth::RenderStats stats;
+                  synth::RenderView(w->scene, views[c], looks[c], in, &image, &mask, &stats);
+                  writer.WriteBackground(c, k, image);
+                }
+                if (progress) {
+                  std::lock_guard<std::mutex> lock(progress_mutex);
+                  progress("rendering background plates", ++plates_done, plates);
+                }
+              }
+            });
+          },
+          tbb::simple_partitioner());
+    });
+  }
   const double render_seconds = std::chrono::duration<double>(Clock::now() - t_render).count();
 
   // Ground truth: the rendered subjects' locations and joints, and the
@@ -683,6 +740,7 @@ SynthSummary GenerateScene(const SynthOptions& options,
   summary.lighting = options.lighting;
   summary.background_people = static_cast<int>(layout.person_centres.size());
   summary.train = layout.train.present;
+  summary.background_frames = plates;
   summary.triangles = master.NumTriangles();
   std::int64_t fg_total = 0;
   int seen = 0;
@@ -733,6 +791,12 @@ SynthSummary GenerateScene(const SynthOptions& options,
         summary.written_files.push_back(
             dir / DatasetInfo::ExpandPattern(info.mask_pattern, cameras[c].name(), f));
       }
+    }
+  }
+  for (int k = 0; k < plates; ++k) {
+    for (int c = 0; c < num_cameras; ++c) {
+      summary.written_files.push_back(
+          dir / DatasetInfo::ExpandPattern(info.background_pattern, cameras[c].name(), k));
     }
   }
   summary.notes = notes;

@@ -55,6 +55,25 @@ Density FitDensity(const std::vector<double>& samples, DensityFamily family);
 //  "provenance": {"key": "text", ...},
 //  "densities": {"name": {"family": "normal" | "log-normal", "mu": .., "sigma": ..,
 //                         "mse": .., "samples": .., "floor": ..}, ...}}
+// The log likelihood ratio r(O) = log p(O|+) - log p(O|-) of a target and
+// a non-target density, made non-increasing in O (a running minimum from
+// O = 0). The fitted families have tails that cross: a log-normal target
+// against a narrow normal non-target would otherwise rate a very bad score
+// as more target-like than a mediocre one. Tabulated on [0, max_value];
+// beyond it the last value holds.
+class MonotoneLogRatio {
+ public:
+  MonotoneLogRatio() = default;
+  MonotoneLogRatio(const Density& target, const Density& nontarget, double max_value = 100.0,
+                   double step = 0.05);
+  double operator()(double o) const;
+  bool empty() const { return table_.empty(); }
+
+ private:
+  double step_ = 0.05;
+  std::vector<double> table_;
+};
+
 class DensitySet {
  public:
   void Set(const std::string& name, const Density& d);

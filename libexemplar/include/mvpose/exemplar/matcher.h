@@ -46,6 +46,11 @@ struct MatchLikelihoods {
   std::array<Density, kTreeLevels> target{};
   std::array<Density, kTreeLevels> nontarget{};
   std::array<double, kTreeLevels> tau{0.01, 0.016, 0.02, 0.024};  // the reference's values
+  // Non-increasing log ratios of target to non-target (BuildRatios); empty
+  // = the raw density ratio.
+  std::array<MonotoneLogRatio, kTreeLevels> ratio{};
+
+  void BuildRatios();
 
   static bool PresentIn(const DensitySet& set);
   static MatchLikelihoods FromDensitySet(const DensitySet& set);  // throws naming what is missing

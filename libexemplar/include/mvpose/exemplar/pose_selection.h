@@ -50,8 +50,14 @@ struct SelectionLikelihoods {
   Density target;
   Density nontarget_pooled;
   std::vector<std::optional<Density>> nontarget_by_top;  // index = top-level node
+  // Non-increasing log ratios (BuildRatios): pooled and per top node.
+  MonotoneLogRatio ratio_pooled;
+  std::vector<MonotoneLogRatio> ratio_by_top;
 
   const Density& NonTarget(int top) const;
+  void BuildRatios();
+  // log p(O|s+) - log p(O|s-) of a leaf under top-level node `top`.
+  double LogRatio(int top, double o) const;
   static bool PresentIn(const DensitySet& set);
   static SelectionLikelihoods FromDensitySet(const DensitySet& set, int num_top_nodes);
   void AddTo(DensitySet* set) const;
@@ -90,6 +96,8 @@ double LeafPoseLogPosterior(const ExemplarTree& tree, std::uint32_t leaf, double
 
 // (E8) in logs: log p(O|s+) - log(p(O|s+) |Pi_s| + p(O|s-) (|Pi| - |Pi_s|)).
 double LogPosePosterior(double log_target, double log_nontarget, double leaf_poses, double all_poses);
+// The same from the log ratio r = log p(O|s+) - log p(O|s-).
+double LogPosePosteriorFromRatio(double log_ratio, double leaf_poses, double all_poses);
 
 // Single-pass NMS on items already sorted by decreasing score: an item is
 // dropped if a kept item's mean location distance (Q10) is below `radius`.

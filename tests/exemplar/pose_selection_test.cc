@@ -1,0 +1,412 @@
+#include "mvpose/exemplar/pose_selection.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <iostream>
+#include <map>
+#include <tuple>
+#include <memory>
+#include <numbers>
+#include <random>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "mvpose/exemplar/chamfer.h"
+#include "mvpose/exemplar/exemplar_renderer.h"
+#include "mvpose/exemplar/pose_space.h"
+#include "mvpose/exemplar/tree_builder.h"
+#include "mvpose/sq/body.h"
+#include "mvpose/sq/kinematics.h"
+#include "test_utils.h"
+
+namespace mvpose::exemplar {
+namespace {
+
+using Locations = std::array<Eigen::Vector3d, sq::kNumLocations>;
+
+// ------------------------------------------------------------ tiny tree
+
+struct TinyTree {
+  sq::BodyShape shape = sq::BodyShape::Generic();
+  TreeBuildOptions options;
+  std::unique_ptr<ExemplarTree> tree;
+  std::unique_ptr<PoseSpace> space;
+  std::unique_ptr<ExemplarRenderer> renderer;
+};
+
+const TinyTree& Tiny() {
+  static const TinyTree* tiny = [] {
+    auto* t = new TinyTree;
+    t->options = TreeBuildOptions::Preset("tiny");
+    const auto t0 = std::chrono::steady_clock::now();
+    t->tree = std::make_unique<ExemplarTree>(ExemplarTree::FromData(BuildTree(t->shape, t->options)));
+    std::cout << "[ tiny     ] built in "
+              << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() << " s" << std::endl;
+    t->space = std::make_unique<PoseSpace>(t->options.pose_space, t->shape);
+    t->renderer = std::make_unique<ExemplarRenderer>(t->shape, t->options.view);
+    return t;
+  }();
+  return *tiny;
+}
+
+// A rendered tree pose pasted into a noisy image with two clutter
+// rectangles; the foreground is the silhouette.
+ViewFeatures FrameOf(const TinyTree& t, std::uint64_t key, std::mt19937* rng, cv::Point* truth) {
+  cv::Point origin;
+  const cv::Mat1b sil = t.renderer->Silhouette(t.space->PoseOf(key), &origin);
+  const int margin = 20;
+  const cv::Rect roi(11, 17, sil.cols + 2 * margin, sil.rows + 2 * margin);
+  cv::Mat1b image(roi.size(), 80), fg = cv::Mat1b::zeros(roi.size());
+  cv::rectangle(image, cv::Rect(5, 9, 30, 18), cv::Scalar(200), cv::FILLED);
+  cv::rectangle(image, cv::Rect(roi.width - 40, roi.height / 2, 25, 30), cv::Scalar(30), cv::FILLED);
+  sil.copyTo(fg(cv::Rect(margin, margin, sil.cols, sil.rows)));
+  image.setTo(cv::Scalar(170), fg);
+  std::normal_distribution<double> n(0.0, 3.0);
+  for (int y = 0; y < image.rows; ++y)
+    for (int x = 0; x < image.cols; ++x) image(y, x) = cv::saturate_cast<std::uint8_t>(image(y, x) + n(*rng));
+  *truth = roi.tl() + cv::Point(margin, margin) + origin;
+  return ComputeViewFeatures(image, fg, roi, FeatureOptions{});
+}
+
+Density MakeDensity(DensityFamily family, double mu, double sigma) {
+  Density d;
+  d.family = family;
+  d.mu = mu;
+  d.sigma = sigma;
+  return d;
+}
+
+double HandPdf(const Density& d, double x) {
+  const double s2pi = d.sigma * std::sqrt(2 * std::numbers::pi);
+  if (d.family == DensityFamily::kNormal) return std::exp(-0.5 * std::pow((x - d.mu) / d.sigma, 2)) / s2pi;
+  return std::exp(-0.5 * std::pow((std::log(x) - d.mu) / d.sigma, 2)) / (x * s2pi);
+}
+
+SelectionLikelihoods TestSelectionLikelihoods(int num_top) {
+  SelectionLikelihoods s;
+  s.target = MakeDensity(DensityFamily::kLogNormal, std::log(3.0), 0.4);
+  s.nontarget_pooled = MakeDensity(DensityFamily::kNormal, 12.0, 4.0);
+  s.nontarget_by_top.resize(static_cast<std::size_t>(num_top));
+  s.nontarget_by_top[0] = MakeDensity(DensityFamily::kLogNormal, std::log(9.0), 0.3);
+  return s;
+}
+
+// ------------------------------------------------------------ (E8)
+
+TEST(LogPosePosterior, EqualsE8) {
+  const double all = 12184;
+  for (double pt : {0.3, 0.05, 1e-4}) {
+    for (double pn : {0.2, 0.01, 1e-6}) {
+      for (double n : {1.0, 3.0, 17.0, 500.0, all}) {
+        const double expected = std::log(pt / (pt * n + pn * (all - n)));  // (E8)
+        EXPECT_NEAR(LogPosePosterior(std::log(pt), std::log(pn), n, all), expected, 1e-12 * std::abs(expected))
+            << "p+ " << pt << " p- " << pn << " |Pi_s| " << n;
+      }
+    }
+  }
+  // (E8) only depends on the likelihood ratio: stable far below the
+  // range of doubles.
+  for (double shift : {-700.0, -5000.0, 300.0}) {
+    EXPECT_NEAR(LogPosePosterior(std::log(0.3) + shift, std::log(0.02) + shift, 7, all),
+                std::log(0.3 / (0.3 * 7 + 0.02 * (all - 7))), 1e-9)
+        << "shift " << shift;
+  }
+  // Never above 1 / |Pi_s|.
+  EXPECT_LE(LogPosePosterior(0.0, -50.0, 9, all), -std::log(9.0) + 1e-12);
+}
+
+TEST(LogPosePosterior, ImplicitViewpointSelection) {
+  const double all = 1e5;
+  // Equal likelihoods p(O|s+) > p(O|s-) at every leaf: a larger |Pi_s|
+  // gives every one of its poses a lower posterior.
+  double previous = std::numeric_limits<double>::infinity();
+  for (double n : {1.0, 2.0, 5.0, 20.0, 100.0, 1000.0}) {
+    const double p = LogPosePosterior(std::log(0.4), std::log(0.01), n, all);
+    EXPECT_LT(p, previous) << "|Pi_s| = " << n;
+    previous = p;
+  }
+  // Equal target and non-target: the uniform prior 1 / |Pi|.
+  for (double n : {1.0, 30.0, 999.0}) EXPECT_NEAR(LogPosePosterior(-2.0, -2.0, n, all), -std::log(all), 1e-12);
+}
+
+TEST(LeafPoseLogPosterior, UsesTheLeafsPoseCountAndTopDensity) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const SelectionLikelihoods s = TestSelectionLikelihoods(static_cast<int>(tree.level(1).size()));
+  const double all = static_cast<double>(tree.num_poses());
+  // One leaf per pose count, per top node.
+  std::map<std::pair<int, std::uint32_t>, std::uint32_t> leaf_by_top_and_count;
+  for (std::uint32_t i = tree.level_begin(4); i < tree.nodes().size(); ++i)
+    leaf_by_top_and_count.emplace(std::make_pair(int(tree.nodes()[i].top), tree.nodes()[i].num_poses), i);
+  int compared = 0;
+  for (int top : {0, 1}) {
+    const Density& nt = top == 0 ? *s.nontarget_by_top[0] : s.nontarget_pooled;
+    double previous = std::numeric_limits<double>::infinity();
+    for (const auto& [tc, leaf] : leaf_by_top_and_count) {
+      if (tc.first != top) continue;
+      const double o = 3.0;  // where p(O|s+) > p(O|s-)
+      ASSERT_GT(HandPdf(s.target, o), HandPdf(nt, o));
+      const double n = tree.nodes()[leaf].num_poses;
+      const double expected = std::log(HandPdf(s.target, o) / (HandPdf(s.target, o) * n + HandPdf(nt, o) * (all - n)));
+      const double got = LeafPoseLogPosterior(tree, leaf, o, &s);
+      EXPECT_NEAR(got, expected, 1e-9) << "leaf " << leaf << " top " << top;
+      EXPECT_LT(got, previous) << "more poses must mean a lower posterior";
+      previous = got;
+      // The fallback keeps the division by |Pi_s|.
+      EXPECT_NEAR(LeafPoseLogPosterior(tree, leaf, o, nullptr), -o - std::log(n), 1e-12);
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, 4);
+}
+
+// ------------------------------------------------------------ NMS by d_x
+
+std::vector<int> BruteForceNms(const std::vector<Locations>& locations, double radius, int max_keep) {
+  std::vector<int> kept;
+  for (std::size_t i = 0; i < locations.size(); ++i) {
+    bool suppressed = false;
+    for (int k : kept) {
+      double d = 0;
+      for (int l = 0; l < sq::kNumLocations; ++l) d += (locations[i][l] - locations[k][l]).norm();
+      if (d / sq::kNumLocations < radius) suppressed = true;  // (Q10) d_x < radius
+    }
+    if (suppressed) continue;
+    kept.push_back(static_cast<int>(i));
+    if (max_keep > 0 && static_cast<int>(kept.size()) == max_keep) break;
+  }
+  return kept;
+}
+
+TEST(SuppressByPoseDistance, MatchesBruteForceSinglePassNms) {
+  std::mt19937 rng(mvpose::testing::TestSeed());
+  std::uniform_real_distribution<double> box(-3.0, 3.0), unit(-0.5, 0.5);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  for (int trial = 0; trial < 4; ++trial) {
+    // Clusters of near-duplicates at several scales around random bodies.
+    std::vector<Locations> base(30);
+    for (auto& b : base) {
+      const Eigen::Vector3d c(box(rng), box(rng), box(rng));
+      for (auto& p : b) p = c + Eigen::Vector3d(unit(rng), unit(rng), unit(rng));
+    }
+    std::vector<Locations> items(700);
+    const double scales[] = {0.0005, 0.004, 0.01, 0.02, 0.08};
+    std::uniform_int_distribution<std::size_t> pick(0, base.size() - 1), scale(0, 4);
+    for (auto& it : items) {
+      const Locations& b = base[pick(rng)];
+      const double s = scales[scale(rng)];
+      for (int l = 0; l < sq::kNumLocations; ++l) it[l] = b[l] + s * Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng));
+    }
+    for (double radius : {0.0, 0.003, 0.0125, 0.03, 0.2, 5.0}) {
+      for (int max_keep : {0, 1, 9, 120}) {
+        SCOPED_TRACE("trial " + std::to_string(trial) + " radius " + std::to_string(radius) + " max_keep " +
+                     std::to_string(max_keep));
+        const std::vector<int> expected = BruteForceNms(items, radius, max_keep);
+        EXPECT_EQ(SuppressByPoseDistance(items, radius, max_keep), expected);
+        if (radius == 0.0 && max_keep == 0) {
+          EXPECT_EQ(expected.size(), items.size());
+        }
+      }
+    }
+  }
+  EXPECT_TRUE(SuppressByPoseDistance({}, 0.01, 5).empty());
+}
+
+// ------------------------------------------------------------ leaf DTs
+
+TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const TreeBuildOptions& o = t.options;
+  const LeafDistanceTransforms dts(tree, o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation,
+                                   o.dt_margin);
+  const std::uint32_t first = tree.level_begin(4);
+  const std::uint32_t n = std::min<std::uint32_t>(240, static_cast<std::uint32_t>(tree.nodes().size()) - first);
+  constexpr int kThreads = 6;
+  std::vector<std::vector<const OrientedDistanceTransform*>> seen(kThreads, std::vector<const OrientedDistanceTransform*>(n));
+  std::atomic<bool> go{false};
+  std::vector<std::thread> threads;
+  for (int k = 0; k < kThreads; ++k) {
+    threads.emplace_back([&, k] {
+      std::vector<std::uint32_t> order(n);
+      for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
+      std::mt19937 r(100 + k);
+      if (k % 2) std::shuffle(order.begin(), order.end(), r);  // half the threads in the same order: contention
+      while (!go.load()) std::this_thread::yield();
+      for (std::uint32_t i : order) seen[k][i] = &dts.Get(first + i);
+    });
+  }
+  go = true;
+  for (auto& th : threads) th.join();
+  for (std::uint32_t i = 0; i < n; ++i)
+    for (int k = 1; k < kThreads; ++k) ASSERT_EQ(seen[k][i], seen[0][i]) << "leaf " << first + i << " thread " << k;
+  for (std::uint32_t i = 0; i < n; i += 7) {
+    const TreeNode& leaf = tree.nodes()[first + i];
+    const OrientedDistanceTransform expected = ExemplarDistanceTransform(
+        tree.points(leaf), o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation, o.dt_margin);
+    const OrientedDistanceTransform& got = *seen[0][i];
+    ASSERT_EQ(got.roi(), expected.roi());
+    ASSERT_EQ(got.bins(), expected.bins());
+    EXPECT_EQ(got.truncation(), expected.truncation());
+    for (int b = 0; b < got.bins(); ++b) EXPECT_EQ(cv::norm(got.Channel(b), expected.Channel(b), cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(got.Combined(), expected.Combined(), cv::NORM_INF), 0.0);
+  }
+  EXPECT_THROW(dts.Get(0), std::out_of_range);
+  EXPECT_THROW(dts.Get(static_cast<std::uint32_t>(tree.nodes().size())), std::out_of_range);
+}
+
+// ------------------------------------------------------------ scoring and selection
+
+TEST(ScoreLeafMatches, ExpandsEachLeafMatchToItsPosesWithEqualScores) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const TreeBuildOptions& o = t.options;
+  std::mt19937 rng(mvpose::testing::TestSeed());
+  const std::uint64_t key = tree.leaf_pose_keys()[tree.leaf_pose_keys().size() / 3];
+  cv::Point truth;
+  const ViewFeatures view = FrameOf(t, key, &rng, &truth);
+  std::vector<LeafMatch> matches = MatchView(tree, view, nullptr, MatchOptions{});
+  ASSERT_GT(matches.size(), 20u);
+  matches.resize(60 < matches.size() ? 60 : matches.size());
+  // Plus the true leaf at the true location.
+  matches.push_back({*tree.FindLeaf(key), truth.x, truth.y, 0.f, 0.0});
+  const LeafDistanceTransforms dts(tree, o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation,
+                                   o.dt_margin);
+  const SelectionLikelihoods s = TestSelectionLikelihoods(static_cast<int>(tree.level(1).size()));
+  SelectionOptions options;
+  for (const SelectionLikelihoods* lik : {static_cast<const SelectionLikelihoods*>(nullptr), &s}) {
+    SCOPED_TRACE(lik ? "with likelihoods" : "fallback");
+    const std::vector<PoseCandidate> c = ScoreLeafMatches(tree, view, 3, matches, dts, lik, options);
+    std::size_t expected_size = 0;
+    for (const LeafMatch& m : matches) expected_size += tree.nodes()[m.leaf].num_poses;
+    ASSERT_EQ(c.size(), expected_size);
+    std::size_t at = 0;
+    for (const LeafMatch& m : matches) {
+      const TreeNode& leaf = tree.nodes()[m.leaf];
+      const OrientedDistanceTransform own = ExemplarDistanceTransform(
+          tree.points(leaf), o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation, o.dt_margin);
+      const float bi = ChamferBi(tree.points(leaf), own, m.x, m.y, view.edges, view.dt, options.crop_pixels).total();
+      const auto poses = tree.poses(leaf);
+      const double n = leaf.num_poses;
+      double expected_post;
+      if (lik) {
+        const Density& nt = lik->NonTarget(leaf.top);
+        const double pt = HandPdf(lik->target, bi), pn = HandPdf(nt, bi);
+        expected_post = std::log(pt / (pt * n + pn * (double(tree.num_poses()) - n)));
+      } else {
+        expected_post = -double(bi) - std::log(n);
+      }
+      for (std::size_t k = 0; k < poses.size(); ++k, ++at) {
+        const PoseCandidate& pc = c[at];
+        EXPECT_EQ(pc.key, poses[k]);
+        EXPECT_EQ(pc.leaf, m.leaf);
+        EXPECT_EQ(pc.view, 3);
+        EXPECT_EQ(pc.x, m.x);
+        EXPECT_EQ(pc.y, m.y);
+        EXPECT_EQ(pc.chamfer_bi, bi);
+        EXPECT_EQ(pc.log_posterior, c[at - k].log_posterior) << "poses of one leaf tie";
+        EXPECT_NEAR(pc.log_posterior, expected_post, 1e-9 * std::max(1.0, std::abs(expected_post)));
+      }
+    }
+    // The true leaf at the true place scores well on (E3): below the median.
+    std::vector<float> bis;
+    for (const PoseCandidate& pc : c) bis.push_back(pc.chamfer_bi);
+    std::nth_element(bis.begin(), bis.begin() + bis.size() / 2, bis.end());
+    EXPECT_LT(c.back().chamfer_bi, bis[bis.size() / 2]);
+  }
+  SelectionOptions bad;
+  bad.crop_pixels = -1;
+  EXPECT_THROW(ScoreLeafMatches(tree, view, 0, matches, dts, nullptr, bad), std::invalid_argument);
+}
+
+TEST(SelectPoses, SortsSuppressesAndTruncates) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  std::mt19937 rng(mvpose::testing::TestSeed());
+  // Candidates with many ties: whole leaves, two views, scores from a few values.
+  std::vector<PoseCandidate> candidates;
+  std::uniform_int_distribution<std::uint32_t> leaf_pick(tree.level_begin(4), static_cast<std::uint32_t>(tree.nodes().size()) - 1);
+  std::uniform_int_distribution<int> score(0, 6);
+  for (int m = 0; m < 60; ++m) {
+    const std::uint32_t leaf = leaf_pick(rng);
+    const int view = m % 2;
+    const double lp = -10.0 - score(rng);
+    for (std::uint64_t k : tree.poses(tree.nodes()[leaf])) candidates.push_back({k, leaf, view, 0, 0, 1.f, lp});
+  }
+  std::shuffle(candidates.begin(), candidates.end(), rng);
+  auto expected_order = candidates;
+  std::sort(expected_order.begin(), expected_order.end(), [](const PoseCandidate& a, const PoseCandidate& b) {
+    return std::make_tuple(-a.log_posterior, a.view, a.leaf, a.key) < std::make_tuple(-b.log_posterior, b.view, b.leaf, b.key);
+  });
+  const auto embed = [&](const PoseCandidate& c) { return t.space->PoseOf(c.key); };
+  auto same = [](const PoseCandidate& a, const PoseCandidate& b) {
+    return a.key == b.key && a.leaf == b.leaf && a.view == b.view && a.log_posterior == b.log_posterior;
+  };
+  {
+    SCOPED_TRACE("no suppression: sorted and truncated");
+    SelectionOptions o;
+    o.nms_distance = 0;
+    o.max_candidates = 0;
+    const auto out = SelectPoses(candidates, t.shape, embed, o);
+    ASSERT_EQ(out.size(), expected_order.size());
+    for (std::size_t i = 0; i < out.size(); ++i) EXPECT_TRUE(same(out[i], expected_order[i])) << i;
+    o.max_candidates = 25;
+    const auto cut = SelectPoses(candidates, t.shape, embed, o);
+    ASSERT_EQ(cut.size(), 25u);
+    for (std::size_t i = 0; i < cut.size(); ++i) EXPECT_TRUE(same(cut[i], expected_order[i])) << i;
+  }
+  {
+    SCOPED_TRACE("u_PosSel = 1.25 cm and 10 cm");
+    std::vector<Locations> locations;
+    for (const PoseCandidate& c : expected_order) locations.push_back(sq::PoseBody(t.shape, embed(c)).locations);
+    for (double radius : {0.0125, 0.10}) {
+      for (int max_keep : {0, 40}) {
+        SelectionOptions o;
+        o.nms_distance = radius;
+        o.max_candidates = max_keep;
+        const auto out = SelectPoses(candidates, t.shape, embed, o);
+        const std::vector<int> kept = BruteForceNms(locations, radius, max_keep);
+        ASSERT_EQ(out.size(), kept.size()) << "radius " << radius << " max " << max_keep;
+        for (std::size_t i = 0; i < kept.size(); ++i) EXPECT_TRUE(same(out[i], expected_order[kept[i]])) << i;
+        if (radius == 0.10 && max_keep == 0) {
+          EXPECT_LT(out.size(), candidates.size());
+        }
+      }
+    }
+  }
+  EXPECT_TRUE(SelectPoses({}, t.shape, embed, SelectionOptions{}).empty());
+  SelectionOptions bad;
+  bad.max_candidates = -1;
+  EXPECT_THROW(SelectPoses(candidates, t.shape, embed, bad), std::invalid_argument);
+}
+
+TEST(SelectionLikelihoods, DensitySetRoundTrip) {
+  const SelectionLikelihoods s = TestSelectionLikelihoods(3);
+  DensitySet set;
+  s.AddTo(&set);
+  EXPECT_TRUE(SelectionLikelihoods::PresentIn(set));
+  const SelectionLikelihoods r = SelectionLikelihoods::FromDensitySet(DensitySet::FromJson(set.ToJson(), "test"), 3);
+  EXPECT_EQ(r.target.family, s.target.family);
+  EXPECT_EQ(r.target.mu, s.target.mu);
+  EXPECT_EQ(r.target.sigma, s.target.sigma);
+  EXPECT_EQ(r.nontarget_pooled.mu, s.nontarget_pooled.mu);
+  ASSERT_EQ(r.nontarget_by_top.size(), 3u);
+  ASSERT_TRUE(r.nontarget_by_top[0].has_value());
+  EXPECT_EQ(r.nontarget_by_top[0]->mu, s.nontarget_by_top[0]->mu);
+  EXPECT_FALSE(r.nontarget_by_top[1].has_value());
+  EXPECT_EQ(&r.NonTarget(1), &r.nontarget_pooled);
+  EXPECT_EQ(&r.NonTarget(0), &*r.nontarget_by_top[0]);
+  EXPECT_EQ(&r.NonTarget(7), &r.nontarget_pooled);
+  EXPECT_FALSE(SelectionLikelihoods::PresentIn(DensitySet{}));
+}
+
+}  // namespace
+}  // namespace mvpose::exemplar
