@@ -58,11 +58,13 @@ function(mvpose_add_executable)
   endif()
 endfunction()
 
-# mvpose_add_test(LAYER <layer> NAME <name> SOURCES ... [LINK_LIBS ...])
+# mvpose_add_test(LAYER <layer> NAME <name> SOURCES ... [LINK_LIBS ...] [WHOLE])
 # Registers every GoogleTest case as "<layer>/<Suite>.<Test>", so that
-# `ctest -R superquadric/` selects one layer.
+# `ctest -R superquadric/` selects one layer. WHOLE registers the binary as
+# one test "<layer>/<name>" instead: for suites sharing an expensive
+# fixture (an exemplar tree) that every process would otherwise rebuild.
 function(mvpose_add_test)
-  cmake_parse_arguments(ARG "" "LAYER;NAME" "SOURCES;LINK_LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "WHOLE" "LAYER;NAME" "SOURCES;LINK_LIBS" ${ARGN})
   set(target test_${ARG_LAYER}_${ARG_NAME})
   add_executable(${target} ${ARG_SOURCES})
   target_link_libraries(${target} PRIVATE ${ARG_LINK_LIBS} GTest::gtest GTest::gtest_main GTest::gmock)
@@ -71,8 +73,13 @@ function(mvpose_add_test)
     MVPOSE_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"
     MVPOSE_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
   mvpose_apply_developer_options(${target})
-  gtest_discover_tests(${target} TEST_PREFIX "${ARG_LAYER}/" DISCOVERY_MODE PRE_TEST
-                       PROPERTIES LABELS ${ARG_LAYER})
+  if(ARG_WHOLE)
+    add_test(NAME ${ARG_LAYER}/${ARG_NAME} COMMAND ${target})
+    set_tests_properties(${ARG_LAYER}/${ARG_NAME} PROPERTIES LABELS ${ARG_LAYER})
+  else()
+    gtest_discover_tests(${target} TEST_PREFIX "${ARG_LAYER}/" DISCOVERY_MODE PRE_TEST
+                         PROPERTIES LABELS ${ARG_LAYER})
+  endif()
 endfunction()
 
 # Installs mvposeConfig.cmake, its version file and the exported targets.

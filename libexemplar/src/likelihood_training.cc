@@ -131,10 +131,17 @@ TruePath PathOf(const ExemplarTree& tree, const std::vector<std::uint32_t>& pare
   }
   // Level 1: the root grid point whose cell contains t; then, per level,
   // the child offset closest to the remaining difference.
+  // The descendants of a root r reach r + lo .. r + lo + g - 1, lo being the
+  // sum of the most negative child offsets of the levels below: choose the
+  // root whose reach holds t.
   const cv::Rect& roi = view.edges.roi;
   const int g = options.grid_steps[0];
-  cv::Point p(roi.x + g * static_cast<int>(std::lround(static_cast<double>(t.x - roi.x) / g)),
-              roi.y + g * static_cast<int>(std::lround(static_cast<double>(t.y - roi.y) / g)));
+  int lo = 0;
+  for (int l = 1; l < kTreeLevels; ++l) lo += ChildOffsets(options.grid_steps[l - 1], options.grid_steps[l]).front();
+  auto root = [&](int tv, int start) {
+    return start + g * static_cast<int>(std::floor(static_cast<double>(tv - start - lo) / g));
+  };
+  cv::Point p(root(t.x, roi.x), root(t.y, roi.y));
   path.location[0] = p;
   for (int l = 1; l < kTreeLevels; ++l) {
     const auto offsets = ChildOffsets(options.grid_steps[l - 1], options.grid_steps[l]);
@@ -304,6 +311,25 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   }
   m.BuildRatios();
   calibrate_tau();
+
+  // The report's match statistics with the final likelihoods.
+  found = 0;
+  rank_sum = 0;
+  matches_sum = 0;
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    if (!truth[v].valid) continue;
+    const std::vector<LeafMatch> matches = MatchView(tree, *views[v].features, &m, options.match);
+    matches_sum += static_cast<double>(matches.size());
+    for (std::size_t r = 0; r < matches.size(); ++r) {
+      const LeafMatch& lm = matches[r];
+      if (lm.leaf == truth[v].leaf && std::abs(lm.x - views[v].true_location.x) <= 2 &&
+          std::abs(lm.y - views[v].true_location.y) <= 2) {
+        ++found;
+        rank_sum += static_cast<double>(r + 1);
+        break;
+      }
+    }
+  }
 
   SelectionLikelihoods s;
   s.target = FitDensity(select_target, DensityFamily::kLogNormal);  // exemplar.md §7: one log-normal

@@ -144,29 +144,25 @@ TopLevels ClusterTopLevels(const std::vector<Exemplar>& level3, const TreeBuildO
   return top;
 }
 
-// Index of the nearest of `prototypes` to `e` (pre-screen + symmetric).
+// Index of the nearest of `prototypes` to `e` by the forward chamfer
+// d_uni(e, prototype): a pre-screen on every screen_stride-th point, then
+// all points for the best screen_candidates. Only the prototypes' DTs are
+// needed, so the millions of assigned exemplars never compute their own
+// (the symmetric distance is used where groups are formed: clustering).
 int NearestPrototype(const Exemplar& e, const std::vector<Exemplar>& prototypes,
                      const TreeBuildOptions& options, std::vector<std::pair<float, int>>* scratch) {
   const int k = static_cast<int>(prototypes.size());
-  if (options.screen_candidates <= 0 || options.screen_candidates >= k) {
-    int best = 0;
-    float best_d = std::numeric_limits<float>::infinity();
-    for (int p = 0; p < k; ++p) {
-      const float d = Distance(e, prototypes[p]);
-      if (d < best_d) best_d = d, best = p;
-    }
-    return best;
-  }
+  const int c = (options.screen_candidates <= 0 || options.screen_candidates >= k) ? k : options.screen_candidates;
   scratch->resize(static_cast<std::size_t>(k));
-  for (int p = 0; p < k; ++p)
-    (*scratch)[p] = {ChamferUni(e.points, options.screen_stride, 0, 0, prototypes[p].dt), p};
-  const int c = options.screen_candidates;
+  const int stride = c == k ? 1 : options.screen_stride;
+  for (int p = 0; p < k; ++p) (*scratch)[p] = {ChamferUni(e.points, stride, 0, 0, prototypes[p].dt), p};
+  if (c == k) return std::min_element(scratch->begin(), scratch->end())->second;
   std::partial_sort(scratch->begin(), scratch->begin() + c, scratch->end());
   int best = (*scratch)[0].second;
   float best_d = std::numeric_limits<float>::infinity();
   for (int i = 0; i < c; ++i) {
     const int p = (*scratch)[i].second;
-    const float d = Distance(e, prototypes[p]);
+    const float d = ChamferUni(e.points, 1, 0, 0, prototypes[p].dt);
     if (d < best_d || (d == best_d && p < best)) best_d = d, best = p;
   }
   return best;
@@ -247,7 +243,8 @@ std::string TreeBuildOptions::ToJson() const {
   j["view"] = {{"pixels_per_metre", view.pixels_per_metre},
                {"elevation_deg", view.elevation_deg},
                {"orientation_bins", view.orientation_bins},
-               {"mesh_spacing", view.mesh_spacing}};
+               {"mesh_spacing", view.mesh_spacing},
+               {"blur_sigma", view.blur_sigma}};
   j["orientation_tolerance_bins"] = orientation_tolerance_bins;
   j["dt_truncation"] = dt_truncation;
   j["dt_margin"] = dt_margin;
@@ -275,6 +272,7 @@ TreeBuildOptions TreeBuildOptions::FromJson(std::string_view text, std::string_v
     o.view.elevation_deg = v.at("elevation_deg").get<double>();
     o.view.orientation_bins = v.at("orientation_bins").get<int>();
     o.view.mesh_spacing = v.at("mesh_spacing").get<double>();
+    o.view.blur_sigma = v.value("blur_sigma", o.view.blur_sigma);
     o.orientation_tolerance_bins = j.at("orientation_tolerance_bins").get<int>();
     o.dt_truncation = j.at("dt_truncation").get<float>();
     o.dt_margin = j.at("dt_margin").get<int>();
@@ -363,10 +361,6 @@ TreeData BuildTree(const sq::BodyShape& shape, const TreeBuildOptions& options,
                         for (std::size_t i = r.begin(); i < r.end(); ++i) {
                           e.key = keys[i];
                           e.points = renderer.Render(space.PoseOf(keys[i]));
-                          e.dt = ExemplarDistanceTransform(
-                              e.points, options.view.orientation_bins,
-                              options.orientation_tolerance_bins, options.dt_truncation,
-                              options.dt_margin);
                           nearest[i] = NearestPrototype(e, level3, options, &scratch);
                         }
                         const auto d = done.fetch_add(static_cast<std::int64_t>(r.size())) +

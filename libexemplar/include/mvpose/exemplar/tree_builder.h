@@ -39,9 +39,9 @@ struct TreeBuildOptions {
   // target group size (exemplar.md open point 3: not given).
   double min_group_fraction = 0.3;
   double max_group_fraction = 3.0;
-  // Assignment pre-screen: every prototype is scored by the forward chamfer
-  // on every `screen_stride`-th point; the best `screen_candidates` are then
-  // scored by the symmetric distance. 0 candidates = symmetric distance to all.
+  // Assignment by the forward chamfer d_uni(exemplar, prototype): every
+  // prototype is scored on every `screen_stride`-th point, the best
+  // `screen_candidates` on all points (0 = all points for all prototypes).
   int screen_stride = 3;
   int screen_candidates = 24;
   // sigma_l: edge-point sub-sampling per level 1..L (stored with the tree,
