@@ -18,7 +18,10 @@ CLI::App* AddDemoCommand(CLI::App& app, Runner* run) {
       "Then generate a short synthetic scene (OUT/scene/, a dataset as written by\n"
       "`mvpose synth`, at 390x290) and draw its ground truth on the images\n"
       "(OUT/scene-overlays/: every 5th frame as PNG, all frames as overlay.mp4 if\n"
-      "OpenCV can encode MP4), and print the scene's summary.");
+      "OpenCV can encode MP4), and print the scene's summary. Finally recover the poses of\n"
+      "every 8th frame of the scene with a tiny exemplar tree (built and trained on its own\n"
+      "synthetic training scenes on the first run, cached in OUT/tree/), write OUT/poses.jsonl\n"
+      "and OUT/recovery-overlays/, and print the per-stage errors and the `mvpose eval` table.");
   cmd->add_option("--out", options->out_dir, "Output folder")->capture_default_str();
   cmd->add_option("--spacing", options->mesh_spacing, "Vertex spacing of the part meshes in metres")
       ->capture_default_str();
@@ -30,9 +33,17 @@ CLI::App* AddDemoCommand(CLI::App& app, Runner* run) {
       ->capture_default_str()
       ->check(CLI::Range(1, 10000));
   cmd->add_flag("--no-scene", *no_scene, "Skip the synthetic scene and its overlays");
-  *run = [options, no_images, no_scene]() {
+  auto no_recover = std::make_shared<bool>(false);
+  cmd->add_flag("--no-recover", *no_recover, "Skip the pose recovery on the scene");
+  cmd->add_option("--tree", options->tree, "Use this exemplar tree (with its likelihoods) instead of a tiny one")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--recover-step", options->recover_step, "Recover every n-th frame")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  *run = [options, no_images, no_scene, no_recover]() {
     options->write_images = !*no_images;
     options->scene = !*no_scene;
+    options->recover = !*no_recover;
     const auto t0 = std::chrono::steady_clock::now();
     const DemoSummary summary = RunDemo(*options, Progress);
     std::cout << summary.Report();

@@ -19,6 +19,7 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/render_verifier.cc
   src/pipeline.cc
   src/training.cc
+  src/tracker.cc
   src/synth/subject.cc
   src/synth/textures.cc
   src/synth/environment.cc

@@ -440,6 +440,68 @@ DemoSummary RunDemo(const DemoOptions& options,
     summary.written_files.insert(summary.written_files.end(), summary.scene_overlays.written_files.begin(),
                                  summary.scene_overlays.written_files.end());
   }
+  if (options.scene && options.recover) {
+    const auto t_rec = Clock::now();
+    const sq::BodyShape generic = sq::BodyShape::Generic();
+    std::filesystem::path tree_path = options.tree;
+    if (tree_path.empty()) {
+      tree_path = options.out_dir / "tree" / "tiny.tree";
+      if (!std::filesystem::exists(tree_path) ||
+          !std::filesystem::exists(RecognitionModel::LikelihoodsPathFor(tree_path))) {
+        say("building a tiny exemplar tree into " + tree_path.string() + " (cached for the next run)");
+        std::filesystem::create_directories(tree_path.parent_path());
+        exemplar::TreeBuildOptions build = exemplar::TreeBuildOptions::Preset("tiny");
+        build.threads = options.threads;
+        exemplar::ExemplarTree::Write(tree_path, exemplar::BuildTree(generic, build));
+        RecognitionModel model = RecognitionModel::Load(tree_path, generic);
+        TreeTrainingOptions train;
+        train.scenes = options.train_scenes;
+        train.frames_per_scene = options.train_frames;
+        train.work_dir = options.out_dir / "tree" / "training";
+        train.threads = options.threads;
+        say("learning its likelihoods on " + std::to_string(train.scenes) + " synthetic training scenes");
+        std::string last;
+        const exemplar::DensitySet set = TrainRecognitionModel(&model, train, &summary.training,
+                                                               [&](const std::string& stage, int, int) {
+                                                                 if (stage != last) say("  " + stage);
+                                                                 last = stage;
+                                                               });
+        set.Write(RecognitionModel::LikelihoodsPathFor(tree_path));
+        summary.trained = true;
+        std::error_code ec;
+        std::filesystem::remove_all(train.work_dir, ec);
+      }
+    }
+    const RecognitionModel model = RecognitionModel::Load(tree_path, generic);
+    summary.tree_description = model.Describe();
+    const Dataset scene_data = Dataset::Open(options.out_dir / "scene");
+    RunOptions run;
+    run.out = options.out_dir / "poses.jsonl";
+    run.frame_step = options.recover_step;
+    run.stage_report_k = {1, 10, 50};
+    say("recovering the poses of every " + std::to_string(options.recover_step) + "th frame of the scene");
+    summary.run = RunDataset(scene_data, model, run, [&](int done, int total) {
+      if (done == total || done % std::max(1, total / 4) == 0)
+        say("  frames " + std::to_string(done) + "/" + std::to_string(total));
+    });
+    // Against the truth of the recovered frames only.
+    std::vector<FrameRecord> truth;
+    for (const FrameRecord& r : scene_data.LoadGroundTruth())
+      if ((r.frame - scene_data.info().first_frame) % options.recover_step == 0) truth.push_back(r);
+    summary.evaluation = Evaluate(ReadFrameRecords(run.out), truth, EvaluationOptions{});
+    summary.written_files.push_back(run.out);
+    RenderOptions render;
+    render.out_dir = options.out_dir / "recovery-overlays";
+    render.png_step = options.recover_step;
+    render.video = false;
+    render.scale = options.scene_overlay_scale;
+    std::error_code ec;
+    std::filesystem::remove_all(render.out_dir, ec);
+    const RenderSummary rs = RenderOverlays(scene_data, ReadFrameRecords(run.out), render);
+    summary.written_files.insert(summary.written_files.end(), rs.written_files.begin(), rs.written_files.end());
+    summary.has_recovery = true;
+    summary.recovery_seconds = MicrosSince(t_rec) / 1e6;
+  }
   return summary;
 }
 
@@ -478,6 +540,13 @@ std::string DemoSummary::Report() const {
                   (scene.out_dir.parent_path() / "scene-overlays").string().c_str());
     os << line;
     for (const std::string& n : scene_overlays.notes) os << "  note: " << n << "\n";
+  }
+  if (has_recovery) {
+    os << "\npose recovery (" << tree_description << ")\n";
+    if (trained) os << training.ToString() << "\n";
+    os << run.ToString() << run.stages.ToTable() << "\n" << evaluation.ToTable();
+    std::snprintf(line, sizeof(line), "recovery took %.1f s\n", recovery_seconds);
+    os << line;
   }
   return os.str();
 }

@@ -514,8 +514,14 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
   if (!options.stage_report_k.empty()) gt = dataset.LoadGroundTruth();
   std::vector<FrameRecord> records;
   const int total = last_excl - first;
+  if (options.frame_step < 1) throw std::invalid_argument("RunDataset: frame_step must be >= 1");
   for (int f = first; f < last_excl; ++f) {
     const std::vector<cv::Mat> images = load(f);
+    if ((f - first) % options.frame_step != 0) {
+      // Keep the background model learning on the frames not recovered.
+      if (!options.use_true_masks) rec.Preprocess(f, images);
+      continue;
+    }
     // Stage report: the truth nearest to the person's blob.
     const FrameRecord* truth = nullptr;
     for (const FrameRecord& r : gt)

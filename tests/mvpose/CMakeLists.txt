@@ -1,4 +1,4 @@
-foreach(name atomic_file demo records calibration dataset dataset_import evaluation overlay synth preprocess carving background config cascade pipeline training)
+foreach(name atomic_file demo records calibration dataset dataset_import evaluation overlay synth preprocess carving background config cascade pipeline training tracker)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.cc)
     mvpose_add_test(LAYER mvpose NAME ${name}
       SOURCES ${name}_test.cc

@@ -13,7 +13,10 @@
 
 #include <Eigen/Core>
 
+#include "mvpose/evaluation.h"
 #include "mvpose/overlay.h"
+#include "mvpose/pipeline.h"
+#include "mvpose/training.h"
 #include "mvpose/sq/kinematics.h"
 #include "mvpose/synth.h"
 
@@ -35,6 +38,15 @@ struct DemoOptions {
   double scene_overlay_scale = 2.0;  // the overlays drawn at twice the scene's size
   bool scene_video = true;     // OUT/scene-overlays/overlay.mp4 of all frames, if OpenCV can
   int threads = 0;             // generator threads (0 = all cores)
+  // Pose recovery on the scene (`mvpose run` in-process): with `tree` empty
+  // a tiny-preset tree is built and trained on its own synthetic training
+  // scenes (cached in OUT/tree/ for the next run), then every
+  // recover_step-th frame is recovered and evaluated against the truth.
+  bool recover = true;
+  std::filesystem::path tree;
+  int recover_step = 8;
+  int train_scenes = 2;
+  int train_frames = 18;
 
   bool IsValid(std::string* why = nullptr) const;
 };
@@ -69,6 +81,13 @@ struct DemoSummary {
   SynthSummary scene;             // if has_scene
   RenderSummary scene_overlays;   // if has_scene
   double scene_overlay_seconds = 0;
+  bool has_recovery = false;
+  std::string tree_description;
+  TreeTrainingReport training;     // if the demo trained its tree
+  bool trained = false;
+  RunSummary run;
+  EvaluationResult evaluation;
+  double recovery_seconds = 0;
 
   // A human-readable table (joint positions and timings), then the scene's
   // summary if there is one.

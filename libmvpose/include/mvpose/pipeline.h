@@ -154,6 +154,7 @@ struct RunOptions {
   PipelineConfig config;
   int candidates = 0;         // --candidates K
   int first_frame = -1, num_frames = -1;  // -1 = the whole dataset
+  int frame_step = 1;                     // recover every frame_step-th frame (all are pre-processed)
   bool use_true_masks = false;  // diagnostics: the dataset's masks instead of background subtraction
   // With ground truth: the error of the best among the top K after each
   // stage (the reference's Fig. 3.13), for these K.

@@ -64,7 +64,7 @@ struct MatchOptions {
   int nms_pixels = 2;  // u_PosHyp
   // Without likelihoods (an untrained tree) a node passes if its chamfer
   // score O_l is at most this (pixels) — a documented fallback, not the method.
-  std::array<float, kTreeLevels> chamfer_fallback = {7.f, 6.f, 5.f, 4.5f};
+  std::array<float, kTreeLevels> chamfer_fallback = {9.f, 8.f, 7.f, 6.f};
   // Safety cap on leaf matches kept after NMS (0 = no cap).
   int max_leaf_matches = 0;
 

@@ -1,0 +1,150 @@
+// The sequence tracker (method/tracking.md §1-4): the HMM whose states at
+// frame t are that frame's verified hypotheses (detections) plus the
+// verified predictions made at t-1, decoded by the parallel List Viterbi
+// algorithm (tracking/list_viterbi.h) into the K_traj best trajectories
+// over a sliding window, and the predictions for the next frame
+// (tracking/prediction.h) sampled from those trajectories.
+//
+// Per frame t the caller:
+//   1. runs the cascade (detections, ranked best first);
+//   2. verifies the poses returned by the previous Predict() like
+//      detections (rendering stage: log_likelihood / log_render filled);
+//   3. calls AddFrame(t, detections, predictions) and reads the output;
+//   4. calls Predict() for frame t+1.
+//
+// Scores (T3'): J = sum_t e(s_t) + lambda * sum_t log p(s_t | s_{t-1}) with
+// the emission e = log_likelihood (M5) by default or log_render (M4)
+// (tracking.md open point 1) and the transition from the TransitionModel
+// (T4) on the states' 8 locations. The start state has a uniform prior.
+//
+// Decoding (tracking.md open point 5): the List Viterbi runs incrementally
+// from the first frame; back-pointers, and the states they point to, are
+// kept for the last `window` frames only, so memory is bounded by
+// window x |S_t| states and window x |S_t| x K back-pointers (about 120 MB
+// for 50 x 1200 x 500).
+//
+// Restarts: a frame with no states (no person), a frame whose states all
+// have an emission of -infinity, a gap in the frame numbers (the motion
+// prior is per frame) and Reset() end the current trajectories; the next
+// frame starts new ones from the uniform prior (T5), and Predict() returns
+// nothing until then.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "mvpose/cascade.h"
+#include "mvpose/sq/body.h"
+#include "mvpose/sq/pose.h"
+#include "mvpose/tracking/list_viterbi.h"
+#include "mvpose/tracking/prediction.h"
+#include "mvpose/tracking/transition_model.h"
+
+namespace mvpose {
+
+struct TrackerOptions {
+  int trajectories = 500;      // K_traj (1..4096)
+  int window = 50;             // T (frames kept for back-tracking, >= 1)
+  double lambda = 0.28;        // transition weight (>= 0)
+  int delay = 10;              // delayed final decision (frames, 0..window-1)
+  int states_per_frame = 800;  // K_PosVerRdr detections entering the trellis (best first)
+  int predictions = 400;       // N_pred = K_PosVerRdr / 2 for the next frame (0 = no predictions)
+  std::uint32_t seed = 1;
+  // (M5) default, or (M4): tracking.md open point 1.
+  enum class Emission { kLikelihood, kProbability } emission = Emission::kLikelihood;
+  // Kalman noise, sampling and inverse kinematics of the predictions
+  // (tracking/prediction.h); its num_predictions is ignored (`predictions`
+  // counts).
+  tracking::PredictionOptions prediction;
+
+  bool IsValid(std::string* why = nullptr) const;
+};
+
+struct TrackerOutput {
+  int frame = 0;
+  bool has_pose = false;  // false for an empty frame or one without a finite path
+  // The rank-1 trajectory's state at this frame (immediate output).
+  Hypothesis current;
+  // The current states of the K best trajectories, best first, each state
+  // once (at the rank of its best trajectory); ranked[0] is `current`.
+  std::vector<Hypothesis> ranked;
+  // (frame t - delay, the rank-1 trajectory's state there) once the
+  // current trajectories reach back that far.
+  std::optional<std::pair<int, Hypothesis>> delayed;
+};
+
+// In the output hypotheses, log_score is the score J of the trajectory
+// the state was read from; every other field is the caller's.
+class SequenceTracker {
+ public:
+  // std::invalid_argument for invalid options, an invalid shape or an
+  // empty transition model. The shape and the model are copied.
+  SequenceTracker(const sq::BodyShape& shape, TrackerOptions options = {},
+                  const tracking::TransitionModel& model = tracking::DefaultTransitionModel());
+
+  // Frame t's states: the detections (in the caller's ranking, best first;
+  // the first states_per_frame are kept) and the verified predictions made
+  // at t-1 (all kept). Hypotheses whose 8 locations are all zero (not
+  // filled) get them from their pose (FillLocations). Frames must increase
+  // (std::invalid_argument otherwise); a gap restarts the trajectories.
+  // std::invalid_argument for a NaN or +infinity emission or non-finite
+  // locations, naming the state.
+  TrackerOutput AddFrame(int frame, std::vector<Hypothesis> detections, std::vector<Hypothesis> predictions);
+  // The same with one list: hypotheses with source_view >= 0 are
+  // detections, the others (source_view = -1, as for a prediction, and the
+  // default of Hypothesis) predictions; the relative order is kept.
+  TrackerOutput AddFrame(int frame, std::vector<Hypothesis> states);
+
+  // Predictions for frame t+1 (tracking.md §4): N_pred trajectories drawn
+  // with replacement from the K best, P ∝ exp(J), a Kalman filter per
+  // location over each drawn trajectory (its frames in the window), the
+  // locations sampled from the prediction, and inverse kinematics from the
+  // trajectory's last pose (tracking::PredictPoses). Deterministic for the
+  // seed and frame. Empty before the first frame, after a restart, or with
+  // predictions = 0. The caller verifies them and passes them with the
+  // next frame's detections.
+  std::vector<sq::UpperBodyPose> Predict();
+
+  // Ends the current trajectories (a frame with no person): the trellis
+  // restarts at the next AddFrame, which may have any frame number.
+  void Reset();
+
+  // The rank-1 trajectory over the window, oldest first, as (frame, state):
+  // the final back-tracked path (at the end of a sequence, it gives the
+  // delayed decision of the last `delay` frames). Empty if there is none.
+  std::vector<std::pair<int, Hypothesis>> BestPath() const;
+
+  // Frames of the current decoding (since the last restart).
+  int frames() const { return viterbi_.num_frames(); }
+  // The frame number of the last AddFrame (-1 before the first or after Reset()).
+  int last_frame() const { return last_frame_; }
+  // How many different trajectories the last Predict() drew (0 if none).
+  std::size_t distinct_trajectories_drawn() const { return distinct_drawn_; }
+  const TrackerOptions& options() const { return options_; }
+
+ private:
+  struct FrameStates {
+    int frame = 0;
+    std::vector<Hypothesis> states;
+    std::vector<tracking::LocationArray> locations;
+  };
+  // The stored frame of a trajectory frame index (list_viterbi.h).
+  const FrameStates& StoredFrame(int viterbi_frame) const;
+  Hypothesis StateOf(int viterbi_frame, int state, double score) const;
+  void Restart();
+
+  sq::BodyShape shape_;
+  TrackerOptions options_;
+  tracking::TransitionModel model_;
+  tracking::ListViterbi viterbi_;
+  std::vector<FrameStates> frames_;  // ring of the last `window` frames, by viterbi frame % window
+  std::vector<tracking::Trajectory> best_;  // the K best of the current frame
+  int last_frame_ = -1;
+  std::size_t distinct_drawn_ = 0;
+};
+
+}  // namespace mvpose
