@@ -17,6 +17,19 @@ function(mvpose_apply_developer_options target)
   endif()
 endfunction()
 
+# mvpose_existing_sources(<out-var> <file>...): the files that exist below
+# the current source folder (a layer lists the sources it is made of; a
+# stage still being written simply has no file yet).
+function(mvpose_existing_sources out)
+  set(found "")
+  foreach(src IN LISTS ARGN)
+    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
+      list(APPEND found ${src})
+    endif()
+  endforeach()
+  set(${out} ${found} PARENT_SCOPE)
+endfunction()
+
 # mvpose_add_library(NAME <layer> SOURCES ... [PUBLIC_LINK_LIBS ...] [PRIVATE_LINK_LIBS ...])
 # Creates the static library mvpose_<layer>, its alias mvpose::<layer> (the
 # installed name) and its install rules. Public headers live in

@@ -8,12 +8,7 @@ set(MVPOSE_ADAPT_CANDIDATE_SOURCES
   src/smd.cc
   src/local_optimizer.cc
 )
-set(MVPOSE_ADAPT_SOURCES "")
-foreach(src IN LISTS MVPOSE_ADAPT_CANDIDATE_SOURCES)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
-    list(APPEND MVPOSE_ADAPT_SOURCES ${src})
-  endif()
-endforeach()
+mvpose_existing_sources(MVPOSE_ADAPT_SOURCES ${MVPOSE_ADAPT_CANDIDATE_SOURCES})
 if(MVPOSE_ADAPT_SOURCES)
   mvpose_add_library(NAME adapt
     SOURCES ${MVPOSE_ADAPT_SOURCES}

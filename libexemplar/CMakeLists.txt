@@ -14,12 +14,7 @@ set(MVPOSE_EXEMPLAR_CANDIDATE_SOURCES
   src/pose_selection.cc
   src/likelihood_training.cc
 )
-set(MVPOSE_EXEMPLAR_SOURCES "")
-foreach(src IN LISTS MVPOSE_EXEMPLAR_CANDIDATE_SOURCES)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
-    list(APPEND MVPOSE_EXEMPLAR_SOURCES ${src})
-  endif()
-endforeach()
+mvpose_existing_sources(MVPOSE_EXEMPLAR_SOURCES ${MVPOSE_EXEMPLAR_CANDIDATE_SOURCES})
 if(MVPOSE_EXEMPLAR_SOURCES)
   mvpose_add_library(NAME exemplar
     SOURCES ${MVPOSE_EXEMPLAR_SOURCES}

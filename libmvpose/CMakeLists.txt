@@ -26,12 +26,7 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/synth/renderer.cc
   src/synth/generator.cc
 )
-set(MVPOSE_SOURCES "")
-foreach(src IN LISTS MVPOSE_CANDIDATE_SOURCES)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
-    list(APPEND MVPOSE_SOURCES ${src})
-  endif()
-endforeach()
+mvpose_existing_sources(MVPOSE_SOURCES ${MVPOSE_CANDIDATE_SOURCES})
 set(MVPOSE_MVPOSE_DEPS mvpose::superquadric)
 foreach(layer exemplar adapt tracking)
   if(TARGET mvpose_${layer})

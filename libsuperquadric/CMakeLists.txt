@@ -14,12 +14,7 @@ set(MVPOSE_SQ_CANDIDATE_SOURCES
   src/mesh_scene.cc
   src/embree_device.cc
 )
-set(MVPOSE_SQ_SOURCES "")
-foreach(src IN LISTS MVPOSE_SQ_CANDIDATE_SOURCES)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
-    list(APPEND MVPOSE_SQ_SOURCES ${src})
-  endif()
-endforeach()
+mvpose_existing_sources(MVPOSE_SQ_SOURCES ${MVPOSE_SQ_CANDIDATE_SOURCES})
 
 mvpose_add_library(NAME superquadric
   SOURCES ${MVPOSE_SQ_SOURCES}

@@ -251,6 +251,8 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   calibrate_tau();
 
   // Pass 2: the traversal's own off-path evaluations.
+  std::array<std::int64_t, kTreeLevels> pass1_counts{};
+  for (int l = 0; l < kTreeLevels; ++l) pass1_counts[l] = static_cast<std::int64_t>(nontarget[l].size());
   for (auto& n : nontarget) n.clear();
   std::vector<double> select_nontarget;
   std::vector<std::vector<double>> select_nontarget_top(tree.level(1).size());
@@ -268,7 +270,8 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
                                   (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) << 16) ^
                                   static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) ^
                                   (static_cast<std::uint64_t>(v) << 48));
-      if (h % static_cast<std::uint64_t>(options.observe_every) != 0) return;
+      // Levels 1-2 see few evaluations: all are kept; deeper levels are thinned.
+      if (level > 2 && h % static_cast<std::uint64_t>(options.observe_every) != 0) return;
       std::lock_guard<std::mutex> lock(mutex);
       local[level - 1].push_back(o);
     };
@@ -303,7 +306,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   // Keep the pass-1 samples for levels the traversal never reached.
   for (int l = 0; l < kTreeLevels; ++l) {
     if (nontarget[l].size() < 20) {
-      rep.nontarget_samples[l] = static_cast<std::int64_t>(nontarget[l].size());
+      rep.nontarget_samples[l] = pass1_counts[l];  // the first-pass fit is kept
       continue;
     }
     Cap(&nontarget[l], options.max_samples_per_density, options.seed + static_cast<std::uint32_t>(l));

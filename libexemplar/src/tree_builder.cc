@@ -168,6 +168,31 @@ int NearestPrototype(const Exemplar& e, const std::vector<Exemplar>& prototypes,
   return best;
 }
 
+// The same restricted to the level-3 prototypes of the `groups` level-2
+// groups whose prototypes match best (forward chamfer on every
+// screen_stride-th point): a coarse-to-fine pre-screen through the top
+// levels, as a matcher would descend them.
+int NearestPrototypeByGroups(const Exemplar& e, const std::vector<Exemplar>& prototypes,
+                             const std::vector<int>& group_prototypes,
+                             const std::vector<std::vector<int>>& group_members, int groups,
+                             const TreeBuildOptions& options, std::vector<std::pair<float, int>>* scratch) {
+  const int g = static_cast<int>(group_prototypes.size());
+  scratch->resize(static_cast<std::size_t>(g));
+  for (int i = 0; i < g; ++i)
+    (*scratch)[i] = {ChamferUni(e.points, options.screen_stride, 0, 0, prototypes[group_prototypes[i]].dt), i};
+  const int keep = std::min(groups, g);
+  std::partial_sort(scratch->begin(), scratch->begin() + keep, scratch->end());
+  int best = -1;
+  float best_d = std::numeric_limits<float>::infinity();
+  for (int i = 0; i < keep; ++i) {
+    for (int p : group_members[(*scratch)[i].second]) {
+      const float d = ChamferUni(e.points, 1, 0, 0, prototypes[p].dt);
+      if (d < best_d || (d == best_d && p < best)) best_d = d, best = p;
+    }
+  }
+  return best;
+}
+
 // Medoid of `items` under `distance`.
 template <typename DistanceFn>
 int Medoid(const std::vector<int>& items, const DistanceFn& distance) {
@@ -229,6 +254,8 @@ bool TreeBuildOptions::IsValid(std::string* why) const {
   if (!(dt_truncation > 0) || !std::isfinite(dt_truncation)) return fail("dt_truncation must be > 0");
   if (dt_margin < 0) return fail("dt_margin must be >= 0");
   if (screen_stride < 1) return fail("screen_stride must be >= 1");
+  if (screen_groups < 0) return fail("screen_groups must be >= 0");
+  if (max_cached_exemplars < 0) return fail("max_cached_exemplars must be >= 0");
   for (int s : subsample)
     if (s < 1) return fail("subsample values must be >= 1");
   if (clustering_iterations < 1) return fail("clustering_iterations must be >= 1");
@@ -255,6 +282,7 @@ std::string TreeBuildOptions::ToJson() const {
   j["max_group_fraction"] = max_group_fraction;
   j["screen_stride"] = screen_stride;
   j["screen_candidates"] = screen_candidates;
+  j["screen_groups"] = screen_groups;
   j["subsample"] = subsample;
   j["clustering_iterations"] = clustering_iterations;
   j["seed"] = seed;
@@ -283,6 +311,7 @@ TreeBuildOptions TreeBuildOptions::FromJson(std::string_view text, std::string_v
     o.max_group_fraction = j.at("max_group_fraction").get<double>();
     o.screen_stride = j.at("screen_stride").get<int>();
     o.screen_candidates = j.at("screen_candidates").get<int>();
+    o.screen_groups = j.value("screen_groups", 0);
     o.subsample = j.at("subsample").get<std::array<int, 4>>();
     o.clustering_iterations = j.at("clustering_iterations").get<int>();
     o.seed = j.at("seed").get<std::uint32_t>();
@@ -351,6 +380,12 @@ TreeData BuildTree(const sq::BodyShape& shape, const TreeBuildOptions& options,
   // 3. Assign every allowable exemplar to its nearest level-3 prototype.
   t0 = Clock::now();
   std::vector<int> nearest(keys.size(), 0);
+  // Pre-screen groups: the level-2 clustering of the coarse exemplars.
+  TopLevels screen;
+  if (options.screen_groups > 0) screen = ClusterTopLevels(level3, options, &sink);
+  // Exemplar points are kept for the sub-tree pass when they fit in memory.
+  const bool cache_points = keys.size() <= static_cast<std::size_t>(options.max_cached_exemplars);
+  std::vector<std::vector<EdgePoint>> cached(cache_points ? keys.size() : 0);
   {
     std::atomic<std::int64_t> done{0};
     const auto total = static_cast<std::int64_t>(keys.size());
@@ -361,7 +396,12 @@ TreeData BuildTree(const sq::BodyShape& shape, const TreeBuildOptions& options,
                         for (std::size_t i = r.begin(); i < r.end(); ++i) {
                           e.key = keys[i];
                           e.points = renderer.Render(space.PoseOf(keys[i]));
-                          nearest[i] = NearestPrototype(e, level3, options, &scratch);
+                          nearest[i] = options.screen_groups > 0
+                                           ? NearestPrototypeByGroups(e, level3, screen.level2_prototypes,
+                                                                      screen.level2_children, options.screen_groups,
+                                                                      options, &scratch)
+                                           : NearestPrototype(e, level3, options, &scratch);
+                          if (cache_points) cached[i] = std::move(e.points);
                         }
                         const auto d = done.fetch_add(static_cast<std::int64_t>(r.size())) +
                                        static_cast<std::int64_t>(r.size());
@@ -369,11 +409,16 @@ TreeData BuildTree(const sq::BodyShape& shape, const TreeBuildOptions& options,
                       });
   }
   std::vector<std::vector<std::uint64_t>> assigned(level3.size());
-  for (std::size_t i = 0; i < keys.size(); ++i) assigned[nearest[i]].push_back(keys[i]);
+  std::vector<std::vector<std::size_t>> assigned_index(level3.size());  // into keys
+  for (std::size_t i = 0; i < keys.size(); ++i) {
+    assigned[nearest[i]].push_back(keys[i]);
+    assigned_index[nearest[i]].push_back(i);
+  }
   // Correction: empty prototypes are removed.
   {
     std::vector<Exemplar> kept;
     std::vector<std::vector<std::uint64_t>> kept_assigned;
+    std::vector<std::vector<std::size_t>> kept_index;
     for (std::size_t p = 0; p < level3.size(); ++p) {
       if (assigned[p].empty()) {
         ++rep.removed_empty_prototypes;
@@ -381,9 +426,11 @@ TreeData BuildTree(const sq::BodyShape& shape, const TreeBuildOptions& options,
       }
       kept.push_back(std::move(level3[p]));
       kept_assigned.push_back(std::move(assigned[p]));
+      kept_index.push_back(std::move(assigned_index[p]));
     }
     level3 = std::move(kept);
     assigned = std::move(kept_assigned);
+    assigned_index = std::move(kept_index);
   }
   rep.seconds_assign = SecondsSince(t0);
 
@@ -395,8 +442,19 @@ TreeData BuildTree(const sq::BodyShape& shape, const TreeBuildOptions& options,
   {
     std::atomic<std::int64_t> done{0};
     tbb::parallel_for(0, n3, [&](int p) {
-      const std::vector<Exemplar> members =
-          RenderExemplars(assigned[p], space, renderer, options, nullptr, "");
+      std::vector<Exemplar> members;
+      if (cache_points) {
+        members.resize(assigned[p].size());
+        for (std::size_t k = 0; k < members.size(); ++k) {
+          members[k].key = assigned[p][k];
+          members[k].points = std::move(cached[assigned_index[p][k]]);
+          members[k].dt = ExemplarDistanceTransform(members[k].points, options.view.orientation_bins,
+                                                    options.orientation_tolerance_bins, options.dt_truncation,
+                                                    options.dt_margin);
+        }
+      } else {
+        members = RenderExemplars(assigned[p], space, renderer, options, nullptr, "");
+      }
       const int m = static_cast<int>(members.size());
       const int groups = std::max(1, (m + options.leaf_group_size / 2) / options.leaf_group_size);
       Clustering c;

@@ -11,6 +11,7 @@
 
 #include "mvpose/sq/camera.h"
 #include "mvpose/sq/raycaster.h"
+#include "adapt_test_utils.h"
 #include "test_utils.h"
 
 namespace mvpose::adapt {
@@ -19,50 +20,6 @@ namespace {
 namespace pi = sq::pose_index;
 constexpr double kDeg = std::numbers::pi / 180;
 using Vector17 = Eigen::Matrix<double, 17, 1>;
-
-// ---------------------------------------------------------------------------
-// Synthetic views: the ray-cast outline of a pose in the three reference
-// cameras, as edges of a distance transform over the body's bounding box
-// plus a margin.
-struct SyntheticViews {
-  std::vector<sq::Camera> cameras;
-  std::vector<DistanceMap> maps;
-};
-
-SyntheticViews MakeViews(const sq::Raycaster& raycaster, const sq::UpperBodyPose& pose, float truncation,
-                         int margin = 60) {
-  SyntheticViews out;
-  out.cameras = sq::ReferenceRig();
-  const auto scene = raycaster.NewScene(sq::PoseBody(raycaster.shape(), pose));
-  for (const sq::Camera& camera : out.cameras) {
-    const sq::View view = sq::View::Perspective(camera);
-    const sq::PixelRect roi = scene->BoundingRect(view).Expanded(margin).Intersect(view.ImageRect());
-    cv::Mat1b edges(roi.height, roi.width, std::uint8_t{0});
-    for (const Eigen::Vector2i& p : scene->Outline(view, roi)) edges(p.y() - roi.y, p.x() - roi.x) = 255;
-    out.maps.push_back(MakeDistanceMap(&camera, edges, cv::Point(roi.x, roi.y), 1.0, truncation));
-  }
-  return out;
-}
-
-// A pose with the arms apart from the torso in all three views.
-sq::UpperBodyPose TestPose() {
-  sq::UpperBodyPose p =
-      sq::UpperBodyPose::Canonical(sq::GetReferenceRigInfo().axes_meeting_point_world);
-  p[pi::kTorsoPhi] = 85 * kDeg;
-  p[pi::kTorsoTheta] = 95 * kDeg;
-  p[pi::kTorsoPsi] = 40 * kDeg;
-  p[pi::kHeadPhi] = -10 * kDeg;
-  p[pi::kHeadPsi] = 15 * kDeg;
-  p[pi::kLeftShoulderPhi] = 20 * kDeg;
-  p[pi::kLeftShoulderTheta] = 70 * kDeg;
-  p[pi::kLeftShoulderPsi] = 10 * kDeg;
-  p[pi::kLeftElbow] = 40 * kDeg;
-  p[pi::kRightShoulderPhi] = -10 * kDeg;
-  p[pi::kRightShoulderTheta] = 110 * kDeg;
-  p[pi::kRightShoulderPsi] = 30 * kDeg;
-  p[pi::kRightElbow] = 60 * kDeg;
-  return p;
-}
 
 class ContourFixture : public ::testing::Test {
  protected:
@@ -185,8 +142,8 @@ TEST_F(ContourFixture, VertexCountsFollowTheSpacingAndChainsFollowTheKinematics)
 // Rim vertices
 
 TEST_F(ContourFixture, RimOfTheTruePoseLiesOnTheRayCastOutline) {
-  const sq::UpperBodyPose pose = TestPose();
-  const SyntheticViews views = MakeViews(model_->raycaster(), pose, 40.0f);
+  const sq::UpperBodyPose pose = testing::TestPose();
+  const testing::SyntheticViews views = testing::MakeViews(model_->raycaster(), pose, 40.0f);
   ContourObjective objective(model_);
   const RimSet rim = objective.FindRim(pose, views.maps);
   ASSERT_EQ(rim.per_view.size(), 3u);
@@ -241,11 +198,11 @@ bool HiddenByInsideOutside(const sq::BodyShape& shape, const sq::PosedBody& body
 TEST_F(ContourFixture, HiddenRimVerticesAreDropped) {
   // Left forearm across the front of the torso: in the frontal cameras it
   // hides part of the torso's rim and vice versa.
-  sq::UpperBodyPose pose = TestPose();
+  sq::UpperBodyPose pose = testing::TestPose();
   pose[pi::kLeftShoulderPhi] = 80 * kDeg;
   pose[pi::kLeftShoulderTheta] = 40 * kDeg;
   pose[pi::kLeftElbow] = 100 * kDeg;
-  const SyntheticViews views = MakeViews(model_->raycaster(), pose, 40.0f);
+  const testing::SyntheticViews views = testing::MakeViews(model_->raycaster(), pose, 40.0f);
   ContourModelOptions see_through = model_->options();
   see_through.visibility_tolerance = 1e4;  // every segment shortened to nothing
   ContourObjective all(std::make_shared<const ContourModel>(model_->shared_raycaster(), see_through));
@@ -280,8 +237,8 @@ TEST_F(ContourFixture, HiddenRimVerticesAreDropped) {
 }
 
 TEST_F(ContourFixture, StochasticSubsetIsAThirdOfTheRim) {
-  const sq::UpperBodyPose pose = TestPose();
-  const SyntheticViews views = MakeViews(model_->raycaster(), pose, 40.0f);
+  const sq::UpperBodyPose pose = testing::TestPose();
+  const testing::SyntheticViews views = testing::MakeViews(model_->raycaster(), pose, 40.0f);
   ContourModelOptions see_through = model_->options();
   see_through.visibility_tolerance = 1e4;  // no visibility culling: exact counts
   ContourObjective objective(std::make_shared<const ContourModel>(model_->shared_raycaster(), see_through));
@@ -312,8 +269,8 @@ TEST_F(ContourFixture, StochasticSubsetIsAThirdOfTheRim) {
 // Gradient
 
 TEST_F(ContourFixture, GradientMatchesCentralDifferencesWithTheRimFrozen) {
-  const sq::UpperBodyPose truth = TestPose();
-  const SyntheticViews views = MakeViews(model_->raycaster(), truth, 40.0f);
+  const sq::UpperBodyPose truth = testing::TestPose();
+  const testing::SyntheticViews views = testing::MakeViews(model_->raycaster(), truth, 40.0f);
   ContourObjective objective(model_);
   std::mt19937 rng(testing::TestSeed());
   std::normal_distribution<double> n01;
@@ -343,8 +300,8 @@ TEST_F(ContourFixture, GradientMatchesCentralDifferencesWithTheRimFrozen) {
 
 TEST_F(ContourFixture, TruePoseIsAMinimumAlongEveryParameter) {
   // E_s grows when any single parameter moves off the truth (3 cm / 6 deg).
-  const sq::UpperBodyPose truth = TestPose();
-  const SyntheticViews views = MakeViews(model_->raycaster(), truth, 40.0f);
+  const sq::UpperBodyPose truth = testing::TestPose();
+  const testing::SyntheticViews views = testing::MakeViews(model_->raycaster(), truth, 40.0f);
   ContourObjective objective(model_);
   const double e0 = objective.Evaluate(truth, views.maps);
   // The head angles are left out: psi_h turns the near-spheroidal head
@@ -367,15 +324,15 @@ TEST_F(ContourFixture, TruePoseIsAMinimumAlongEveryParameter) {
 
 TEST_F(ContourFixture, BadInputThrows) {
   ContourObjective objective(model_);
-  const SyntheticViews views = MakeViews(model_->raycaster(), TestPose(), 40.0f);
+  const testing::SyntheticViews views = testing::MakeViews(model_->raycaster(), testing::TestPose(), 40.0f);
   std::vector<DistanceMap> bad = views.maps;
   bad[1].camera = nullptr;
-  EXPECT_THROW(objective.FindRim(TestPose(), bad), std::invalid_argument);
-  EXPECT_THROW(objective.FindRim(TestPose(), views.maps, nullptr, 0.0), std::invalid_argument);
-  const RimSet rim = objective.FindRim(TestPose(), views.maps);
-  EXPECT_THROW(objective.Evaluate(TestPose(), std::span(views.maps).first(2), rim), std::invalid_argument);
+  EXPECT_THROW(objective.FindRim(testing::TestPose(), bad), std::invalid_argument);
+  EXPECT_THROW(objective.FindRim(testing::TestPose(), views.maps, nullptr, 0.0), std::invalid_argument);
+  const RimSet rim = objective.FindRim(testing::TestPose(), views.maps);
+  EXPECT_THROW(objective.Evaluate(testing::TestPose(), std::span(views.maps).first(2), rim), std::invalid_argument);
   EXPECT_THROW(objective.FindRim(sq::FullBodyPose(), views.maps), std::invalid_argument);
-  sq::UpperBodyPose nan_pose = TestPose();
+  sq::UpperBodyPose nan_pose = testing::TestPose();
   nan_pose[4] = std::nan("");
   EXPECT_THROW(objective.FindRim(nan_pose, views.maps), std::invalid_argument);
   EXPECT_THROW(ContourObjective(nullptr), std::invalid_argument);
@@ -391,7 +348,7 @@ TEST(ContourObjectiveFullBody, FullBodyModelEvaluatesLegsToo) {
   auto model = std::make_shared<const ContourModel>(sq::BodyShape::Generic(), o);
   EXPECT_EQ(model->num_parts(), 15);
   ContourObjective objective(model);
-  sq::FullBodyPose pose = TestPose().ToFullBody();
+  sq::FullBodyPose pose = testing::TestPose().ToFullBody();
   pose[pi::kLeftKnee] = 0.5;
   const std::vector<sq::Camera> cameras = sq::ReferenceRig();
   std::vector<DistanceMap> maps;

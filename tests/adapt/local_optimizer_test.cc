@@ -12,6 +12,7 @@
 #include "mvpose/sq/camera.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/sq/raycaster.h"
+#include "adapt_test_utils.h"
 #include "test_utils.h"
 
 namespace mvpose::adapt {
@@ -19,51 +20,6 @@ namespace {
 
 namespace pi = sq::pose_index;
 constexpr double kDeg = std::numbers::pi / 180;
-using Vector17 = Eigen::Matrix<double, 17, 1>;
-
-// ---------------------------------------------------------------------------
-// Synthetic views: the ray-cast outline of a pose in the three reference
-// cameras, as edges of a distance transform over the body's bounding box
-// plus a margin.
-struct SyntheticViews {
-  std::vector<sq::Camera> cameras;
-  std::vector<DistanceMap> maps;
-};
-
-SyntheticViews MakeViews(const sq::Raycaster& raycaster, const sq::UpperBodyPose& pose, float truncation,
-                         int margin = 60) {
-  SyntheticViews out;
-  out.cameras = sq::ReferenceRig();
-  const auto scene = raycaster.NewScene(sq::PoseBody(raycaster.shape(), pose));
-  for (const sq::Camera& camera : out.cameras) {
-    const sq::View view = sq::View::Perspective(camera);
-    const sq::PixelRect roi = scene->BoundingRect(view).Expanded(margin).Intersect(view.ImageRect());
-    cv::Mat1b edges(roi.height, roi.width, std::uint8_t{0});
-    for (const Eigen::Vector2i& p : scene->Outline(view, roi)) edges(p.y() - roi.y, p.x() - roi.x) = 255;
-    out.maps.push_back(MakeDistanceMap(&camera, edges, cv::Point(roi.x, roi.y), 1.0, truncation));
-  }
-  return out;
-}
-
-// A pose with the arms apart from the torso in all three views.
-sq::UpperBodyPose TestPose() {
-  sq::UpperBodyPose p =
-      sq::UpperBodyPose::Canonical(sq::GetReferenceRigInfo().axes_meeting_point_world);
-  p[pi::kTorsoPhi] = 85 * kDeg;
-  p[pi::kTorsoTheta] = 95 * kDeg;
-  p[pi::kTorsoPsi] = 40 * kDeg;
-  p[pi::kHeadPhi] = -10 * kDeg;
-  p[pi::kHeadPsi] = 15 * kDeg;
-  p[pi::kLeftShoulderPhi] = 20 * kDeg;
-  p[pi::kLeftShoulderTheta] = 70 * kDeg;
-  p[pi::kLeftShoulderPsi] = 10 * kDeg;
-  p[pi::kLeftElbow] = 40 * kDeg;
-  p[pi::kRightShoulderPhi] = -10 * kDeg;
-  p[pi::kRightShoulderTheta] = 110 * kDeg;
-  p[pi::kRightShoulderPsi] = 30 * kDeg;
-  p[pi::kRightElbow] = 60 * kDeg;
-  return p;
-}
 
 // N(0, Sigma) with Sigma diagonal: sigma_position for the root, sigma_angle
 // for the 13 estimated angles (theta_h stays fixed).
@@ -82,21 +38,22 @@ class LocalOptimizerFixture : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     optimizer_ = std::make_unique<LocalOptimizer>(sq::BodyShape::Generic());
-    views_ = std::make_unique<SyntheticViews>(MakeViews(optimizer_->model().raycaster(), TestPose(), 40.0f));
+    views_ = std::make_unique<testing::SyntheticViews>(
+        testing::MakeViews(optimizer_->model().raycaster(), testing::TestPose(), 40.0f));
   }
   static void TearDownTestSuite() {
     views_.reset();
     optimizer_.reset();
   }
   static std::unique_ptr<LocalOptimizer> optimizer_;
-  static std::unique_ptr<SyntheticViews> views_;
+  static std::unique_ptr<testing::SyntheticViews> views_;
 };
 std::unique_ptr<LocalOptimizer> LocalOptimizerFixture::optimizer_;
-std::unique_ptr<SyntheticViews> LocalOptimizerFixture::views_;
+std::unique_ptr<testing::SyntheticViews> LocalOptimizerFixture::views_;
 
 TEST_F(LocalOptimizerFixture, PerturbedPosesMoveTowardsTheTruthAtEveryNoiseLevel) {
   const sq::BodyShape& shape = optimizer_->model().shape();
-  const sq::UpperBodyPose truth = TestPose();
+  const sq::UpperBodyPose truth = testing::TestPose();
   std::mt19937 rng(testing::TestSeed());
   struct Level {
     double sigma_position, sigma_angle;
@@ -154,7 +111,7 @@ TEST_F(LocalOptimizerFixture, PerturbedPosesMoveTowardsTheTruthAtEveryNoiseLevel
 }
 
 TEST_F(LocalOptimizerFixture, TheTruePoseStaysPut) {
-  const sq::UpperBodyPose truth = TestPose();
+  const sq::UpperBodyPose truth = testing::TestPose();
   const LocalOptimizationResult r = optimizer_->Optimize(truth, views_->maps);
   // E_s of the truth is the ~0.5 px offset of the outline pixels from the
   // true contour plus the rim sampling (see the contour objective tests).
@@ -165,7 +122,7 @@ TEST_F(LocalOptimizerFixture, TheTruePoseStaysPut) {
 
 TEST_F(LocalOptimizerFixture, HeadThetaFixedAnglesCanonicalAndPositionOptional) {
   std::mt19937 rng(testing::TestSeed());
-  const sq::UpperBodyPose start = Perturb(TestPose(), 0.03, 6 * kDeg, &rng);
+  const sq::UpperBodyPose start = Perturb(testing::TestPose(), 0.03, 6 * kDeg, &rng);
   LocalOptimizerOptions o = optimizer_->options();
   const LocalOptimizationResult r = optimizer_->Optimize(start, views_->maps, o);
   EXPECT_EQ(r.pose[pi::kHeadTheta], sq::kFixedHeadTheta);
@@ -184,7 +141,7 @@ TEST_F(LocalOptimizerFixture, HeadThetaFixedAnglesCanonicalAndPositionOptional) 
 
 TEST_F(LocalOptimizerFixture, DeterministicDescentWithAllRimVerticesAlsoConverges) {
   std::mt19937 rng(testing::TestSeed());
-  const sq::UpperBodyPose start = Perturb(TestPose(), 0.03, 6 * kDeg, &rng);
+  const sq::UpperBodyPose start = Perturb(testing::TestPose(), 0.03, 6 * kDeg, &rng);
   LocalOptimizerOptions o = optimizer_->options();
   o.rim_fraction = 1;
   const LocalOptimizationResult a = optimizer_->Optimize(start, views_->maps, o);
@@ -192,13 +149,13 @@ TEST_F(LocalOptimizerFixture, DeterministicDescentWithAllRimVerticesAlsoConverge
   const LocalOptimizationResult b = optimizer_->Optimize(start, views_->maps, o);
   EXPECT_EQ(a.pose.vector(), b.pose.vector());
   const sq::BodyShape& shape = optimizer_->model().shape();
-  EXPECT_LT(sq::PoseDistance(shape, TestPose(), a.pose), 0.5 * sq::PoseDistance(shape, TestPose(), start));
+  EXPECT_LT(sq::PoseDistance(shape, testing::TestPose(), a.pose), 0.5 * sq::PoseDistance(shape, testing::TestPose(), start));
 }
 
 TEST_F(LocalOptimizerFixture, OptimizeManyEqualsOneByOneWithTheSameSeeds) {
   std::mt19937 rng(testing::TestSeed());
   std::vector<sq::UpperBodyPose> starts;
-  for (int i = 0; i < 6; ++i) starts.push_back(Perturb(TestPose(), 0.03, 6 * kDeg, &rng));
+  for (int i = 0; i < 6; ++i) starts.push_back(Perturb(testing::TestPose(), 0.03, 6 * kDeg, &rng));
   const auto t0 = std::chrono::steady_clock::now();
   const std::vector<LocalOptimizationResult> many = optimizer_->OptimizeMany(starts, views_->maps);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -215,18 +172,18 @@ TEST_F(LocalOptimizerFixture, OptimizeManyEqualsOneByOneWithTheSameSeeds) {
 }
 
 TEST_F(LocalOptimizerFixture, BadInputThrows) {
-  sq::UpperBodyPose nan_pose = TestPose();
+  sq::UpperBodyPose nan_pose = testing::TestPose();
   nan_pose[0] = std::nan("");
   EXPECT_THROW(optimizer_->Optimize(nan_pose, views_->maps), std::invalid_argument);
   std::vector<DistanceMap> bad = views_->maps;
   bad[0].scale = -1;
-  EXPECT_THROW(optimizer_->Optimize(TestPose(), bad), std::invalid_argument);
+  EXPECT_THROW(optimizer_->Optimize(testing::TestPose(), bad), std::invalid_argument);
   LocalOptimizerOptions o;
   o.rim_fraction = 0;
-  EXPECT_THROW(optimizer_->Optimize(TestPose(), views_->maps, o), std::invalid_argument);
+  EXPECT_THROW(optimizer_->Optimize(testing::TestPose(), views_->maps, o), std::invalid_argument);
   EXPECT_THROW(LocalOptimizer(std::shared_ptr<const ContourModel>()), std::invalid_argument);
   ContourObjective foreign(std::make_shared<const ContourModel>(optimizer_->model().shared_raycaster()));
-  EXPECT_THROW(optimizer_->Optimize(&foreign, TestPose(), views_->maps, optimizer_->options()),
+  EXPECT_THROW(optimizer_->Optimize(&foreign, testing::TestPose(), views_->maps, optimizer_->options()),
                std::invalid_argument);
 }
 

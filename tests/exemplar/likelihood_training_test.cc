@@ -20,57 +20,16 @@
 #include "mvpose/exemplar/pose_space.h"
 #include "mvpose/exemplar/tree_builder.h"
 #include "mvpose/sq/body.h"
+#include "exemplar_test_utils.h"
 #include "test_utils.h"
 
 namespace mvpose::exemplar {
 namespace {
 
-constexpr std::uint32_t kNoParent = std::numeric_limits<std::uint32_t>::max();
-
-// A person (a rendered exemplar silhouette) pasted into a cluttered, noisy
-// grey image covering `roi`; the foreground is the pasted silhouette and
-// `truth` the image pixel of the exemplar origin.
-struct SyntheticFrame {
-  cv::Rect roi;
-  cv::Mat1b image, foreground;
-  cv::Point truth;
-};
-
-SyntheticFrame MakeFrame(const ExemplarRenderer& renderer, const sq::UpperBodyPose& pose, const cv::Point& roi_tl,
-                         const cv::Point& shift, std::mt19937* rng, int distractors = 4, double noise = 3.0) {
-  cv::Point origin;
-  const cv::Mat1b sil = renderer.Silhouette(pose, &origin);
-  const int margin = 24;
-  SyntheticFrame f;
-  f.roi = cv::Rect(roi_tl.x, roi_tl.y, sil.cols + 2 * margin, sil.rows + 2 * margin);
-  f.image = cv::Mat1b(f.roi.size(), 90);
-  f.foreground = cv::Mat1b::zeros(f.roi.size());
-  std::uniform_int_distribution<int> grey(20, 235), px(0, f.roi.width - 1), py(0, f.roi.height - 1), side(6, 40);
-  for (int k = 0; k < distractors; ++k) {
-    const cv::Point a(px(*rng), py(*rng));
-    cv::rectangle(f.image, cv::Rect(a, cv::Size(side(*rng), side(*rng))), cv::Scalar(grey(*rng)), cv::FILLED);
-  }
-  const cv::Point at(margin + shift.x, margin + shift.y);
-  for (int y = 0; y < sil.rows; ++y)
-    for (int x = 0; x < sil.cols; ++x)
-      if (sil(y, x)) {
-        f.image(at.y + y, at.x + x) = 175;
-        f.foreground(at.y + y, at.x + x) = 255;
-      }
-  f.truth = roi_tl + at + origin;
-  std::vector<cv::Point> inside;
-  cv::findNonZero(f.foreground, inside);
-  std::uniform_int_distribution<std::size_t> pick(0, inside.size() - 1);
-  std::uniform_int_distribution<int> small(3, 8);
-  for (int k = 0; k < distractors / 2; ++k) {
-    const cv::Rect r = cv::Rect(inside[pick(*rng)], cv::Size(small(*rng), small(*rng))) & cv::Rect(cv::Point(0, 0), f.roi.size());
-    f.image(r).setTo(cv::Scalar(120), f.foreground(r));
-  }
-  std::normal_distribution<double> n(0.0, noise);
-  for (int y = 0; y < f.image.rows; ++y)
-    for (int x = 0; x < f.image.cols; ++x) f.image(y, x) = cv::saturate_cast<std::uint8_t>(f.image(y, x) + n(*rng));
-  return f;
-}
+using mvpose::testing::kNoParent;
+using mvpose::testing::MakeFrame;
+using mvpose::testing::SyntheticFrame;
+using mvpose::testing::TinyTree;
 
 double Mean(const Density& d) {
   return d.family == DensityFamily::kNormal ? d.mu : std::exp(d.mu + 0.5 * d.sigma * d.sigma);
@@ -78,13 +37,7 @@ double Mean(const Density& d) {
 
 // The tiny tree, training views of it and one training run (the expensive
 // parts, once per binary).
-struct Fixture {
-  sq::BodyShape shape = sq::BodyShape::Generic();
-  TreeBuildOptions options;
-  std::unique_ptr<ExemplarTree> tree;
-  std::unique_ptr<PoseSpace> space;
-  std::unique_ptr<ExemplarRenderer> renderer;
-  std::vector<std::uint32_t> parent;
+struct Fixture : TinyTree {  // parent from ParentIndex
   std::deque<ViewFeatures> features;
   std::vector<TrainingView> views;        // all, the unusable ones included
   std::vector<TrainingView> valid_views;  // the usable ones only
@@ -97,13 +50,7 @@ struct Fixture {
 const Fixture& Get() {
   static const Fixture* fixture = [] {
     auto* f = new Fixture;
-    f->options = TreeBuildOptions::Preset("tiny");
-    auto t0 = std::chrono::steady_clock::now();
-    f->tree = std::make_unique<ExemplarTree>(ExemplarTree::FromData(BuildTree(f->shape, f->options)));
-    std::cout << "[ tiny     ] built in " << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()
-              << " s" << std::endl;
-    f->space = std::make_unique<PoseSpace>(f->options.pose_space, f->shape);
-    f->renderer = std::make_unique<ExemplarRenderer>(f->shape, f->options.view);
+    mvpose::testing::BuildTinyTree(f);
     const ExemplarTree& tree = *f->tree;
     f->parent = ParentIndex(tree);
 
@@ -132,7 +79,7 @@ const Fixture& Get() {
       }
       if (i == 4) add(tree.leaf_pose_keys()[pick(rng)], false, true);  // truth outside the roi
     }
-    t0 = std::chrono::steady_clock::now();
+    const auto t0 = std::chrono::steady_clock::now();
     f->trained = TrainLikelihoods(tree, f->views, f->training, &f->report);
     std::cout << "[ trained  ] in " << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()
               << " s\n"

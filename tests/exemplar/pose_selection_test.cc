@@ -25,6 +25,7 @@
 #include "mvpose/exemplar/tree_builder.h"
 #include "mvpose/sq/body.h"
 #include "mvpose/sq/kinematics.h"
+#include "exemplar_test_utils.h"
 #include "test_utils.h"
 
 namespace mvpose::exemplar {
@@ -32,30 +33,9 @@ namespace {
 
 using Locations = std::array<Eigen::Vector3d, sq::kNumLocations>;
 
-// ------------------------------------------------------------ tiny tree
-
-struct TinyTree {
-  sq::BodyShape shape = sq::BodyShape::Generic();
-  TreeBuildOptions options;
-  std::unique_ptr<ExemplarTree> tree;
-  std::unique_ptr<PoseSpace> space;
-  std::unique_ptr<ExemplarRenderer> renderer;
-};
-
-const TinyTree& Tiny() {
-  static const TinyTree* tiny = [] {
-    auto* t = new TinyTree;
-    t->options = TreeBuildOptions::Preset("tiny");
-    const auto t0 = std::chrono::steady_clock::now();
-    t->tree = std::make_unique<ExemplarTree>(ExemplarTree::FromData(BuildTree(t->shape, t->options)));
-    std::cout << "[ tiny     ] built in "
-              << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() << " s" << std::endl;
-    t->space = std::make_unique<PoseSpace>(t->options.pose_space, t->shape);
-    t->renderer = std::make_unique<ExemplarRenderer>(t->shape, t->options.view);
-    return t;
-  }();
-  return *tiny;
-}
+using mvpose::testing::MakeDensity;
+using mvpose::testing::Tiny;
+using mvpose::testing::TinyTree;
 
 // A rendered tree pose pasted into a noisy image with two clutter
 // rectangles; the foreground is the silhouette.
@@ -74,14 +54,6 @@ ViewFeatures FrameOf(const TinyTree& t, std::uint64_t key, std::mt19937* rng, cv
     for (int x = 0; x < image.cols; ++x) image(y, x) = cv::saturate_cast<std::uint8_t>(image(y, x) + n(*rng));
   *truth = roi.tl() + cv::Point(margin, margin) + origin;
   return ComputeViewFeatures(image, fg, roi, FeatureOptions{});
-}
-
-Density MakeDensity(DensityFamily family, double mu, double sigma) {
-  Density d;
-  d.family = family;
-  d.mu = mu;
-  d.sigma = sigma;
-  return d;
 }
 
 double HandPdf(const Density& d, double x) {

@@ -20,12 +20,13 @@
 #include "mvpose/exemplar/pose_space.h"
 #include "mvpose/exemplar/tree_file.h"
 #include "mvpose/sq/body.h"
+#include "exemplar_test_utils.h"
 #include "test_utils.h"
 
 namespace mvpose::exemplar {
 namespace {
 
-constexpr std::uint32_t kNoParent = std::numeric_limits<std::uint32_t>::max();
+using mvpose::testing::kNoParent;
 
 // One tiny tree per test binary (building it is the expensive part).
 struct TinyTree {
@@ -49,11 +50,7 @@ const TinyTree& Tiny() {
                         [t](const std::string&, std::int64_t, std::int64_t) { ++t->progress_calls; });
     t->seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     t->tree = std::make_unique<ExemplarTree>(ExemplarTree::FromData(t->data));
-    t->parent.assign(t->tree->nodes().size(), kNoParent);
-    for (std::uint32_t i = 0; i < t->tree->nodes().size(); ++i) {
-      const TreeNode& n = t->tree->nodes()[i];
-      for (std::uint32_t c = 0; c < n.num_children; ++c) t->parent[n.first_child + c] = i;
-    }
+    t->parent = mvpose::testing::ParentsByScan(*t->tree);
     std::cout << "[ tiny     ] built in " << t->seconds << " s (2 threads)\n"
               << t->report.ToString() << std::endl;
     return t;

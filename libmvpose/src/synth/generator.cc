@@ -593,69 +593,86 @@ SynthSummary GenerateScene(const SynthOptions& options,
   for (int k = 0; k < num_subjects; ++k) writer.WriteSubjectShape(people[k].id, people[k].shape);
   const double setup_seconds = std::chrono::duration<double>(Clock::now() - t_start).count();
 
-  // The frames: parallel over frames, each worker posing its own fork.
+  // The frames and the background plates are rendered alike: parallel over
+  // indices, each worker posing its own fork.
+  tbb::enumerable_thread_specific<std::unique_ptr<Worker>> workers;
+  // Runs body(worker, range) over [0, n) on the arena. Isolated: while
+  // Embree waits on nested work inside Commit(), this thread must not pick
+  // up another index, which would pose the same worker's scene.
+  const auto parallel_over = [&](int n, const auto& body) {
+    arena.execute([&] {
+      tbb::parallel_for(
+          tbb::blocked_range<int>(0, n, 1),
+          [&](const tbb::blocked_range<int>& range) {
+            tbb::this_task_arena::isolate([&] {
+              std::unique_ptr<Worker>& w = workers.local();
+              if (!w) w.reset(new Worker{master.Fork(), static_mesh_from_world});
+              body(*w, range);
+            });
+          },
+          tbb::simple_partitioner());
+    });
+  };
+  // Renders frame `frame` (negative for a background plate) of the
+  // worker's committed scene in every camera; write(camera, image, mask,
+  // stats) stores each view.
+  const auto render_cameras = [&](Worker& w, int frame, const auto& write) {
+    synth::RenderInput in;
+    in.people = &people;
+    in.instances = &infos;
+    in.mesh_from_world = &w.mesh_from_world;
+    in.light = synth::LightAt(lighting, frame / options.fps, frame);
+    in.clutter = options.clutter;
+    in.frame = frame;
+    in.noise_seed = StreamSeed(options.seed, Stream::kNoise);
+    in.noise_sigma = options.noise_sigma;
+    in.blur_sigma = options.blur_sigma;
+    for (int c = 0; c < num_cameras; ++c) {
+      in.camera = c;
+      cv::Mat image, mask;
+      synth::RenderStats stats;
+      synth::RenderView(w.scene, views[c], looks[c], in, &image, &mask, &stats);
+      write(c, image, mask, stats);
+    }
+  };
+  // Counts one finished index of `stage` and reports it.
+  const auto step_done = [&](const std::string& stage, int* done, int total) {
+    if (!progress) return;
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    progress(stage, ++*done, total);
+  };
+
   std::vector<std::int64_t> foreground(static_cast<std::size_t>(frames) * num_cameras, 0);
   int done = 0;  // guarded by progress_mutex
-  tbb::enumerable_thread_specific<std::unique_ptr<Worker>> workers;
   const auto t_render = Clock::now();
   report("rendering", 0, frames);
-  arena.execute([&] {
-    tbb::parallel_for(
-        tbb::blocked_range<int>(0, frames, 1),
-        [&](const tbb::blocked_range<int>& range) {
-          // Isolated: while Embree waits on nested work inside Commit(), this
-          // thread must not pick up another frame, which would pose the
-          // same worker's scene.
-          tbb::this_task_arena::isolate([&] {
-            std::unique_ptr<Worker>& w = workers.local();
-            if (!w) w.reset(new Worker{master.Fork(), static_mesh_from_world});
-            for (int f = range.begin(); f < range.end(); ++f) {
-              const double time = f / options.fps;
-              for (std::size_t i = 0; i < people.size(); ++i) {
-                const tracking::MotionFrame& mf = people[i].motion.frames[f];
-                for (int part = 0; part < sq::kNumFullBodyParts; ++part) {
-                  w->scene.SetTransform(person_instances[i][part],
-                                        WorldFromPrimitive(people[i], mf, part));
-                }
-              }
-              const std::vector<synth::EnvBox> cars = synth::TrainCarsAt(layout.train, time);
-              for (std::size_t c = 0; c < train_instances.size(); ++c) {
-                const int id = train_instances[c];
-                const bool on = c < cars.size();
-                w->scene.SetEnabled(id, on);
-                if (on) {
-                  w->scene.SetTransform(id, cars[c].WorldFromUnitBox());
-                  w->mesh_from_world[id] = cars[c].WorldFromUnitBox().inverse().cast<float>();
-                }
-              }
-              w->scene.Commit();
-              synth::RenderInput in;
-              in.people = &people;
-              in.instances = &infos;
-              in.mesh_from_world = &w->mesh_from_world;
-              in.light = synth::LightAt(lighting, time, f);
-              in.clutter = options.clutter;
-              in.frame = f;
-              in.noise_seed = StreamSeed(options.seed, Stream::kNoise);
-              in.noise_sigma = options.noise_sigma;
-              in.blur_sigma = options.blur_sigma;
-              for (int c = 0; c < num_cameras; ++c) {
-                in.camera = c;
-                cv::Mat image, mask;
-                synth::RenderStats stats;
-                synth::RenderView(w->scene, views[c], looks[c], in, &image, &mask, &stats);
-                writer.WriteImage(c, f, image);
-                if (options.write_masks) writer.WriteMask(c, f, mask);
-                foreground[static_cast<std::size_t>(f) * num_cameras + c] = stats.foreground_pixels;
-              }
-              if (progress) {
-                std::lock_guard<std::mutex> lock(progress_mutex);
-                progress("rendering", ++done, frames);
-              }
-            }
-          });
-        },
-        tbb::simple_partitioner());
+  parallel_over(frames, [&](Worker& w, const tbb::blocked_range<int>& range) {
+    for (int f = range.begin(); f < range.end(); ++f) {
+      const double time = f / options.fps;
+      for (std::size_t i = 0; i < people.size(); ++i) {
+        const tracking::MotionFrame& mf = people[i].motion.frames[f];
+        for (int part = 0; part < sq::kNumFullBodyParts; ++part) {
+          w.scene.SetTransform(person_instances[i][part], WorldFromPrimitive(people[i], mf, part));
+        }
+      }
+      const std::vector<synth::EnvBox> cars = synth::TrainCarsAt(layout.train, time);
+      for (std::size_t c = 0; c < train_instances.size(); ++c) {
+        const int id = train_instances[c];
+        const bool on = c < cars.size();
+        w.scene.SetEnabled(id, on);
+        if (on) {
+          w.scene.SetTransform(id, cars[c].WorldFromUnitBox());
+          w.mesh_from_world[id] = cars[c].WorldFromUnitBox().inverse().cast<float>();
+        }
+      }
+      w.scene.Commit();
+      render_cameras(w, f, [&](int c, const cv::Mat& image, const cv::Mat& mask, const synth::RenderStats& stats) {
+        writer.WriteImage(c, f, image);
+        if (options.write_masks) writer.WriteMask(c, f, mask);
+        foreground[static_cast<std::size_t>(f) * num_cameras + c] = stats.foreground_pixels;
+      });
+      step_done("rendering", &done, frames);
+    }
   });
 
   // The background plates: the static scene at the frames -B .. -1 before
@@ -666,45 +683,18 @@ SynthSummary GenerateScene(const SynthOptions& options,
   if (plates > 0) {
     int plates_done = 0;  // guarded by progress_mutex
     report("rendering background plates", 0, plates);
-    arena.execute([&] {
-      tbb::parallel_for(
-          tbb::blocked_range<int>(0, plates, 1),
-          [&](const tbb::blocked_range<int>& range) {
-            tbb::this_task_arena::isolate([&] {
-              std::unique_ptr<Worker>& w = workers.local();
-              if (!w) w.reset(new Worker{master.Fork(), static_mesh_from_world});
-              for (const auto& parts : person_instances)
-                for (int id : parts) w->scene.SetEnabled(id, false);
-              for (int id : train_instances) w->scene.SetEnabled(id, false);
-              w->scene.Commit();
-              for (int k = range.begin(); k < range.end(); ++k) {
-                const int frame = k - plates;  // negative: before the sequence
-                const double time = frame / options.fps;
-                synth::RenderInput in;
-                in.people = &people;
-                in.instances = &infos;
-                in.mesh_from_world = &w->mesh_from_world;
-                in.light = synth::LightAt(lighting, time, frame);
-                in.clutter = options.clutter;
-                in.frame = frame;
-                in.noise_seed = StreamSeed(options.seed, Stream::kNoise);
-                in.noise_sigma = options.noise_sigma;
-                in.blur_sigma = options.blur_sigma;
-                for (int c = 0; c < num_cameras; ++c) {
-                  in.camera = c;
-                  cv::Mat image, mask;
-                  synth::RenderStats stats;
-                  synth::RenderView(w->scene, views[c], looks[c], in, &image, &mask, &stats);
-                  writer.WriteBackground(c, k, image);
-                }
-                if (progress) {
-                  std::lock_guard<std::mutex> lock(progress_mutex);
-                  progress("rendering background plates", ++plates_done, plates);
-                }
-              }
-            });
-          },
-          tbb::simple_partitioner());
+    parallel_over(plates, [&](Worker& w, const tbb::blocked_range<int>& range) {
+      for (const auto& parts : person_instances)
+        for (int id : parts) w.scene.SetEnabled(id, false);
+      for (int id : train_instances) w.scene.SetEnabled(id, false);
+      w.scene.Commit();
+      for (int k = range.begin(); k < range.end(); ++k) {
+        // frame k - plates: negative, before the sequence
+        render_cameras(w, k - plates, [&](int c, const cv::Mat& image, const cv::Mat&, const synth::RenderStats&) {
+          writer.WriteBackground(c, k, image);
+        });
+        step_done("rendering background plates", &plates_done, plates);
+      }
     });
   }
   const double render_seconds = std::chrono::duration<double>(Clock::now() - t_render).count();

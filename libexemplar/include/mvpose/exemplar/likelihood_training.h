@@ -36,8 +36,9 @@ struct LikelihoodTrainingOptions {
   // Random off-path (node, location) samples per level and view for the
   // first estimate of the non-target densities.
   int random_samples_per_level = 400;
-  // Second pass: off-path nodes evaluated by the traversal are kept with
-  // probability 1 / observe_every (deterministic by a hash).
+  // Second pass: off-path nodes evaluated by the traversal are kept (at
+  // levels 3 and 4 with probability 1 / observe_every, deterministic by a
+  // hash).
   int observe_every = 16;
   std::int64_t max_samples_per_density = 200000;
   // tau_l = this quantile of the true path's level-l posterior.

@@ -44,6 +44,15 @@ struct TreeBuildOptions {
   // `screen_candidates` on all points (0 = all points for all prototypes).
   int screen_stride = 3;
   int screen_candidates = 24;
+  // > 0: assignment first picks the best `screen_groups` level-2 groups
+  // (the coarse exemplars clustered as levels 2-1 are) and compares only
+  // with their level-3 members — coarse to fine, about 10x fewer
+  // comparisons for N* = 2000; 0 = every level-3 prototype (brute force,
+  // exemplar.md §5 step 2).
+  int screen_groups = 8;
+  // Rendered exemplars are kept between the assignment and the sub-tree
+  // pass up to this many (about 1.5 kB each); more are rendered twice.
+  std::int64_t max_cached_exemplars = 3000000;
   // sigma_l: edge-point sub-sampling per level 1..L (stored with the tree,
   // used by matching).
   std::array<int, 4> subsample = {3, 2, 1, 1};
