@@ -341,8 +341,8 @@ std::vector<Hypothesis> Recogniser::RecognisePerson(const PersonFrame& frame, St
     if (observer) observer(stage, person, h);
   };
   auto t0 = Clock::now();
+  // Positions come from the exemplar verifier's triangulation.
   std::vector<Hypothesis> hyps = generator_->Generate(frame);
-  for (auto& h : hyps) h.pose.set_position(frame.foot_point + Eigen::Vector3d(0, 0, 1.0));
   t->matching_selection += Since(t0);
   notify("selection", hyps);
   if (frame.views.size() < 2) return hyps;
@@ -422,6 +422,16 @@ FrameResult Recogniser::ProcessWithMasks(int frame, const std::vector<cv::Mat>& 
 }
 
 // ---------------------------------------------------------------------------
+
+const PersonRecord* NearestTruth(const FrameRecord& truth, const Eigen::Vector3d& foot_point, double radius) {
+  const PersonRecord* best = nullptr;
+  double best_d = radius;
+  for (const PersonRecord& p : truth.people) {
+    const double d = (p.position.head<2>() - foot_point.head<2>()).norm();
+    if (d < best_d) best_d = d, best = &p;
+  }
+  return best;
+}
 
 PersonRecord ToRecord(int id, const sq::BodyShape& shape, const std::vector<Hypothesis>& ranked, int candidates) {
   if (ranked.empty()) throw std::invalid_argument("ToRecord: no hypothesis");
@@ -546,13 +556,7 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
     for (std::size_t i = 0; i < stage_lists.size(); ++i) {
       const int p = stage_person[i];
       if (p >= static_cast<int>(fr.people.size())) continue;
-      const Eigen::Vector3d foot = fr.people[p].blob.foot_point;
-      const PersonRecord* best = nullptr;
-      double best_d = 0.75;
-      for (const PersonRecord& r : truth->people) {
-        const double d = (r.position.head<2>() - foot.head<2>()).norm();
-        if (d < best_d) best_d = d, best = &r;
-      }
+      const PersonRecord* best = NearestTruth(*truth, fr.people[p].blob.foot_point);
       if (!best) continue;
       summary.stages.Add(stage_lists[i].first, stage_lists[i].second, model.shape,
                          sq::UpperBodyPose(best->full_pose.vector().head<sq::kUpperBodyPoseDim>()));

@@ -26,17 +26,6 @@ std::vector<std::filesystem::path> MocapClips(const std::filesystem::path& share
   return clips;
 }
 
-// The ground-truth person closest to a blob's foot point.
-const PersonRecord* MatchTruth(const FrameRecord& truth, const PersonBlob& blob) {
-  const PersonRecord* best = nullptr;
-  double best_d = 0.75;  // m: further away is another person or a failed blob
-  for (const PersonRecord& p : truth.people) {
-    const double d = (p.position.head<2>() - blob.foot_point.head<2>()).norm();
-    if (d < best_d) best_d = d, best = &p;
-  }
-  return best;
-}
-
 }  // namespace
 
 bool TreeTrainingOptions::IsValid(std::string* why) const {
@@ -137,7 +126,7 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
       const auto it = std::find_if(gt.begin(), gt.end(), [&](const FrameRecord& r) { return r.frame == f; });
       if (it == gt.end()) continue;
       for (const PersonBlob& blob : pre.blobs) {
-        const PersonRecord* truth = MatchTruth(*it, blob);
+        const PersonRecord* truth = NearestTruth(*it, blob.foot_point);
         if (!truth) continue;
         std::vector<PersonView> pv = rec.MakeViews(blob);
         if (pv.size() < 2) continue;

@@ -32,17 +32,7 @@ std::string Replace(std::string s, const std::string& from, const std::string& t
   return s;
 }
 
-template <typename F>
-std::string RuntimeErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const std::runtime_error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("<wrong exception type> ") + e.what();
-  }
-  return "<no exception>";
-}
+using mvpose::testing::RuntimeErrorOf;
 
 // The two cameras of the golden files, written down independently of the
 // readers: cam1 is rotated by 0.5 rad about y (rvec (0, 0.5, 0)) with

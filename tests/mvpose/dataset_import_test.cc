@@ -23,17 +23,7 @@ using ::testing::HasSubstr;
 
 using mvpose::testing::TempDir;
 
-template <typename F>
-std::string RuntimeErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const std::runtime_error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("<wrong exception type> ") + e.what();
-  }
-  return "<no exception>";
-}
+using mvpose::testing::RuntimeErrorOf;
 
 constexpr int kWidth = 32;
 constexpr int kHeight = 24;

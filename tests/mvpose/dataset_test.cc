@@ -26,17 +26,7 @@ using mvpose::testing::TempDir;
 using mvpose::testing::ReadText;
 using mvpose::testing::WriteText;
 
-template <typename F>
-std::string RuntimeErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const std::runtime_error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("<wrong exception type> ") + e.what();
-  }
-  return "<no exception>";
-}
+using mvpose::testing::RuntimeErrorOf;
 
 // Two small cameras of the reference rig (39 x 29 px), to keep files tiny.
 Calibration SmallCalibration() {

@@ -26,18 +26,7 @@ using mvpose::testing::TempDir;
 using mvpose::testing::WriteText;
 using mvpose::testing::ReadText;
 
-// The message of the std::runtime_error thrown by f, or a marker.
-template <typename F>
-std::string RuntimeErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const std::runtime_error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("<wrong exception type> ") + e.what();
-  }
-  return "<no exception>";
-}
+using mvpose::testing::RuntimeErrorOf;
 
 PersonRecord RandomPerson(std::mt19937& rng, int id) {
   std::uniform_real_distribution<double> u(-3.0, 3.0);

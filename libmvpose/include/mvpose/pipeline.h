@@ -186,6 +186,11 @@ struct RunSummary {
 RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, const RunOptions& options,
                       const std::function<void(int done, int total)>& progress = {});
 
+// The ground-truth person whose torso is nearest to `foot_point` on the
+// ground, if within `radius` metres (else null): how a carved blob is
+// paired with the truth for training and for the stage report.
+const PersonRecord* NearestTruth(const FrameRecord& truth, const Eigen::Vector3d& foot_point, double radius = 0.75);
+
 // One output record for a ranked person (pose, position, locations,
 // score; with `candidates` the next K as candidates).
 PersonRecord ToRecord(int id, const sq::BodyShape& shape, const std::vector<Hypothesis>& ranked, int candidates);
