@@ -4,11 +4,11 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <mutex>
 #include <random>
 #include <sstream>
 #include <stdexcept>
 
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include "mvpose/exemplar/chamfer.h"
@@ -87,9 +87,13 @@ bool LikelihoodTrainingOptions::IsValid(std::string* why) const {
   if (!selection.IsValid(&sub)) return fail("selection: " + sub);
   if (random_samples_per_level < 1) return fail("random_samples_per_level must be >= 1");
   if (observe_every < 1) return fail("observe_every must be >= 1");
+  if (max_traversal_passes < 1) return fail("max_traversal_passes must be >= 1");
+  if (max_evaluations_per_view < 0) return fail("max_evaluations_per_view must be >= 0");
+  if (max_samples_per_view < 10) return fail("max_samples_per_view must be >= 10");
   if (max_samples_per_density < 10) return fail("max_samples_per_density must be >= 10");
   if (!(tau_quantile >= 0 && tau_quantile < 0.5)) return fail("tau_quantile must be in [0, 0.5)");
   if (min_samples_per_top < 2) return fail("min_samples_per_top must be >= 2");
+  if (max_selection_samples_per_view < 1) return fail("max_selection_samples_per_view must be >= 1");
   if (histogram_bins < 5) return fail("histogram_bins must be >= 5");
   return true;
 }
@@ -104,7 +108,8 @@ std::string LikelihoodTrainingReport::ToString() const {
     << " non-target scores, " << tops_with_own_nontarget << " top nodes with their own non-target density\n";
   s << "  true leaf found in " << true_leaf_found << " of " << views - views_skipped
     << " views (mean rank " << mean_true_leaf_rank << " of " << mean_leaf_matches
-    << " leaf matches); " << seconds << " s";
+    << " leaf matches); " << traversal_passes << " traversal pass(es), " << views_over_budget
+    << " view(s) over the evaluation budget; " << seconds << " s";
   return s.str();
 }
 
@@ -250,78 +255,95 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   fit_all();
   calibrate_tau();
 
-  // Pass 2: the traversal's own off-path evaluations.
+  // Pass 2 (and later): the traversal's own off-path evaluations.
   std::array<std::int64_t, kTreeLevels> pass1_counts{};
   for (int l = 0; l < kTreeLevels; ++l) pass1_counts[l] = static_cast<std::int64_t>(nontarget[l].size());
-  for (auto& n : nontarget) n.clear();
   std::vector<double> select_nontarget;
   std::vector<std::vector<double>> select_nontarget_top(tree.level(1).size());
-  std::mutex mutex;
+  MatchOptions budgeted = options.match;
+  budgeted.max_evaluations = options.max_evaluations_per_view;
+  std::vector<std::vector<LeafMatch>> last_matches(views.size());
+  for (int pass = 0; pass < options.max_traversal_passes; ++pass) {
+    for (auto& n : nontarget) n.clear();
+    int over_budget = 0;
+    for (std::size_t v = 0; v < views.size(); ++v) {
+      if (!truth[v].valid) continue;
+      const ViewFeatures& f = *views[v].features;
+      const TruePath& path = truth[v].path;
+      tbb::enumerable_thread_specific<std::array<std::vector<double>, kTreeLevels>> per_thread;
+      const auto observer = [&](int level, std::uint32_t node, int x, int y, float o, double) {
+        if (node == path.node[level - 1] && x == path.location[level - 1].x && y == path.location[level - 1].y)
+          return;
+        const std::uint64_t h = Mix((static_cast<std::uint64_t>(node) << 32) ^
+                                    (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) << 16) ^
+                                    static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) ^
+                                    (static_cast<std::uint64_t>(v) << 48));
+        // Levels 1-2 see few evaluations: all are kept; deeper levels are thinned.
+        if (level > 2 && h % static_cast<std::uint64_t>(options.observe_every) != 0) return;
+        per_thread.local()[level - 1].push_back(o);
+      };
+      MatchStats stats;
+      const std::vector<LeafMatch> matches = MatchView(tree, f, &m, budgeted, &stats, observer);
+      if (stats.budget_exhausted) ++over_budget;
+      std::array<std::vector<double>, kTreeLevels> local;
+      for (const auto& t : per_thread)
+        for (int l = 0; l < kTreeLevels; ++l) local[l].insert(local[l].end(), t[l].begin(), t[l].end());
+      for (int l = 0; l < kTreeLevels; ++l) {
+        std::sort(local[l].begin(), local[l].end());  // thread order must not matter
+        Cap(&local[l], options.max_samples_per_view, options.seed + 1000u * static_cast<std::uint32_t>(v + 1) +
+                                                         static_cast<std::uint32_t>(l));
+        nontarget[l].insert(nontarget[l].end(), local[l].begin(), local[l].end());
+      }
+      last_matches[v].clear();
+      for (const LeafMatch& lm : matches) {
+        if (lm.leaf == truth[v].leaf) continue;  // the true leaf, here or nearby
+        if (static_cast<int>(last_matches[v].size()) >= options.max_selection_samples_per_view) break;
+        last_matches[v].push_back(lm);
+      }
+    }
+    // Keep the pass-1 samples for levels the traversal never reached.
+    for (int l = 0; l < kTreeLevels; ++l) {
+      if (nontarget[l].size() < 20) {
+        rep.nontarget_samples[l] = pass1_counts[l];  // the first-pass fit is kept
+        continue;
+      }
+      rep.nontarget_samples[l] = 0;
+      Cap(&nontarget[l], options.max_samples_per_density, options.seed + static_cast<std::uint32_t>(l));
+      m.nontarget[l] = FitDensity(nontarget[l], options.histogram_bins);
+    }
+    m.BuildRatios();
+    calibrate_tau();
+    rep.traversal_passes = pass + 1;
+    rep.views_over_budget = over_budget;
+    if (over_budget == 0) break;
+  }
+  {
+    // Bi-directional scores of the kept matches (per-leaf distance
+    // transforms are built on first use, in parallel).
+    std::vector<std::pair<std::size_t, std::size_t>> jobs;
+    for (std::size_t v = 0; v < views.size(); ++v)
+      for (std::size_t k = 0; k < last_matches[v].size(); ++k) jobs.emplace_back(v, k);
+    std::vector<double> scores(jobs.size());
+    tbb::parallel_for(std::size_t{0}, jobs.size(), [&](std::size_t j) {
+      const ViewFeatures& f = *views[jobs[j].first].features;
+      const LeafMatch& lm = last_matches[jobs[j].first][jobs[j].second];
+      scores[j] = ChamferBi(tree.points(tree.nodes()[lm.leaf]), leaf_dts.Get(lm.leaf), lm.x, lm.y, f.edges, f.dt,
+                            options.selection.crop_pixels)
+                      .total();
+    });
+    for (std::size_t j = 0; j < jobs.size(); ++j) {
+      const LeafMatch& lm = last_matches[jobs[j].first][jobs[j].second];
+      select_nontarget.push_back(scores[j]);
+      select_nontarget_top[tree.nodes()[lm.leaf].top].push_back(scores[j]);
+    }
+  }
+
+  // The report's match statistics with the final likelihoods.
   std::int64_t found = 0;
   double rank_sum = 0, matches_sum = 0;
   for (std::size_t v = 0; v < views.size(); ++v) {
     if (!truth[v].valid) continue;
-    const ViewFeatures& f = *views[v].features;
-    const TruePath& path = truth[v].path;
-    std::array<std::vector<double>, kTreeLevels> local;
-    const auto observer = [&](int level, std::uint32_t node, int x, int y, float o, double) {
-      if (node == path.node[level - 1] && x == path.location[level - 1].x && y == path.location[level - 1].y) return;
-      const std::uint64_t h = Mix((static_cast<std::uint64_t>(node) << 32) ^
-                                  (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) << 16) ^
-                                  static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) ^
-                                  (static_cast<std::uint64_t>(v) << 48));
-      // Levels 1-2 see few evaluations: all are kept; deeper levels are thinned.
-      if (level > 2 && h % static_cast<std::uint64_t>(options.observe_every) != 0) return;
-      std::lock_guard<std::mutex> lock(mutex);
-      local[level - 1].push_back(o);
-    };
-    const std::vector<LeafMatch> matches = MatchView(tree, f, &m, options.match, nullptr, observer);
-    for (int l = 0; l < kTreeLevels; ++l) {
-      std::sort(local[l].begin(), local[l].end());  // thread order must not matter
-      nontarget[l].insert(nontarget[l].end(), local[l].begin(), local[l].end());
-    }
-    matches_sum += static_cast<double>(matches.size());
-    bool found_here = false;
-    for (std::size_t r = 0; r < matches.size(); ++r) {
-      const LeafMatch& lm = matches[r];
-      const bool is_true = lm.leaf == truth[v].leaf && std::abs(lm.x - views[v].true_location.x) <= 2 &&
-                           std::abs(lm.y - views[v].true_location.y) <= 2;
-      if (is_true) {
-        if (!found_here) {
-          ++found;
-          rank_sum += static_cast<double>(r + 1);
-          found_here = true;
-        }
-        continue;
-      }
-      if (lm.leaf == truth[v].leaf) continue;
-      const TreeNode& leaf = tree.nodes()[lm.leaf];
-      const double o = ChamferBi(tree.points(leaf), leaf_dts.Get(lm.leaf), lm.x, lm.y, f.edges, f.dt,
-                                 options.selection.crop_pixels)
-                           .total();
-      select_nontarget.push_back(o);
-      select_nontarget_top[leaf.top].push_back(o);
-    }
-  }
-  // Keep the pass-1 samples for levels the traversal never reached.
-  for (int l = 0; l < kTreeLevels; ++l) {
-    if (nontarget[l].size() < 20) {
-      rep.nontarget_samples[l] = pass1_counts[l];  // the first-pass fit is kept
-      continue;
-    }
-    Cap(&nontarget[l], options.max_samples_per_density, options.seed + static_cast<std::uint32_t>(l));
-    m.nontarget[l] = FitDensity(nontarget[l], options.histogram_bins);
-  }
-  m.BuildRatios();
-  calibrate_tau();
-
-  // The report's match statistics with the final likelihoods.
-  found = 0;
-  rank_sum = 0;
-  matches_sum = 0;
-  for (std::size_t v = 0; v < views.size(); ++v) {
-    if (!truth[v].valid) continue;
-    const std::vector<LeafMatch> matches = MatchView(tree, *views[v].features, &m, options.match);
+    const std::vector<LeafMatch> matches = MatchView(tree, *views[v].features, &m, budgeted);
     matches_sum += static_cast<double>(matches.size());
     for (std::size_t r = 0; r < matches.size(); ++r) {
       const LeafMatch& lm = matches[r];

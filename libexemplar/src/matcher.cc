@@ -1,6 +1,8 @@
 #include "mvpose/exemplar/matcher.h"
 
 #include <algorithm>
+#include <atomic>
+#include <numeric>
 #include <chrono>
 #include <cmath>
 #include <sstream>
@@ -39,6 +41,8 @@ struct Traversal {
   std::array<std::vector<int>, kTreeLevels> child_offsets;  // offsets for level l+1 from level l
   const MatchObserver& observer;
   double log_tau[kTreeLevels];
+  // Evaluations spent across threads (only counted with a budget).
+  mutable std::atomic<std::int64_t> spent{0};
 
   struct Local {
     std::vector<LeafMatch> matches;
@@ -48,6 +52,9 @@ struct Traversal {
 
   void Visit(int level, std::uint32_t node_index, int x, int y, double parent_log_posterior,
              double rho, Local* local) const {
+    if (options.max_evaluations > 0 &&
+        spent.fetch_add(1, std::memory_order_relaxed) >= options.max_evaluations)
+      return;
     const TreeNode& node = tree.nodes()[node_index];
     const float o = ChamferUni(tree.points(node), subsample[level - 1], x, y, view.dt);
     ++local->evaluated[level - 1];
@@ -155,6 +162,7 @@ bool MatchOptions::IsValid(std::string* why) const {
   }
   if (nms_pixels < 0) return fail("nms_pixels must be >= 0");
   if (max_leaf_matches < 0) return fail("max_leaf_matches must be >= 0");
+  if (max_evaluations < 0) return fail("max_evaluations must be >= 0");
   return true;
 }
 
@@ -163,7 +171,7 @@ std::string MatchStats::ToString() const {
   s << "root locations " << root_locations << "; evaluated/passed per level:";
   for (int l = 0; l < kTreeLevels; ++l) s << " " << evaluated[l] << "/" << passed[l];
   s << "; leaf matches " << leaf_matches_before_nms << " -> " << leaf_matches << " after NMS ("
-    << poses << " poses); " << seconds * 1e3 << " ms";
+    << poses << " poses); " << seconds * 1e3 << " ms" << (budget_exhausted ? "; evaluation budget spent" : "");
   return s.str();
 }
 
@@ -231,7 +239,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
                                 " levels, expected " + std::to_string(kTreeLevels));
   if (view.dt.empty()) throw std::invalid_argument("MatchView: the view has no distance transform");
 
-  Traversal t{tree, view, likelihoods, options, LevelSubsample(tree, options), {}, observer, {}};
+  Traversal t{tree, view, likelihoods, options, LevelSubsample(tree, options), {}, observer, {}, {}};
   for (int l = 0; l < kTreeLevels; ++l) {
     t.log_tau[l] = likelihoods ? std::log(likelihoods->tau[l]) : 0.0;
     if (l + 1 < kTreeLevels) t.child_offsets[l] = ChildOffsets(options.grid_steps[l], options.grid_steps[l + 1]);
@@ -244,10 +252,18 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
       0.5, roots.empty() ? 1.0 : 1.0 / (static_cast<double>(level1.size()) * static_cast<double>(roots.size())));
   tbb::combinable<Traversal::Local> locals;
   const std::size_t pairs = roots.size() * level1.size();
+  // With a budget: pair k is visited at position (k * stride) mod pairs, a
+  // permutation for a stride coprime with the pair count.
+  std::size_t stride = 1;
+  if (options.max_evaluations > 0 && pairs > 2) {
+    stride = static_cast<std::size_t>(0.6180339887 * static_cast<double>(pairs)) | 1u;
+    while (std::gcd(stride, pairs) != 1) stride += 2;
+  }
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pairs, 8),
                     [&](const tbb::blocked_range<std::size_t>& r) {
                       Traversal::Local& local = locals.local();
-                      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+                      for (std::size_t k = r.begin(); k < r.end(); ++k) {
+                        const std::size_t i = stride == 1 ? k : (k * stride) % pairs;
                         const std::size_t node = i % level1.size();
                         const cv::Point& p = roots[i / level1.size()];
                         t.Visit(1, first + static_cast<std::uint32_t>(node), p.x, p.y, 0.0,
@@ -257,6 +273,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
   std::vector<LeafMatch> all;
   MatchStats st;
   st.root_locations = static_cast<std::int64_t>(roots.size());
+  st.budget_exhausted = options.max_evaluations > 0 && t.spent.load() >= options.max_evaluations;
   locals.combine_each([&](const Traversal::Local& l) {
     all.insert(all.end(), l.matches.begin(), l.matches.end());
     for (int k = 0; k < kTreeLevels; ++k) {

@@ -260,6 +260,31 @@ TEST(TrainLikelihoods, CalibratedTauKeepsTheTruePath) {
   EXPECT_NEAR(f.report.mean_leaf_matches, matches_sum / n, 1e-9);
 }
 
+TEST(TrainLikelihoods, TraversalPassesRepeatWhileTheEvaluationBudgetBinds) {
+  const Fixture& f = Get();
+  // The fixture's traversal stays within the default budget: one pass.
+  EXPECT_EQ(f.report.traversal_passes, 1);
+  EXPECT_EQ(f.report.views_over_budget, 0);
+
+  // A budget every view spends: the pass is repeated up to the limit, and the
+  // densities learned from the budgeted traversals still separate.
+  LikelihoodTrainingOptions tight = f.training;
+  tight.max_evaluations_per_view = 3000;
+  tight.max_traversal_passes = 2;
+  LikelihoodTrainingReport report;
+  const DensitySet set = TrainLikelihoods(*f.tree, f.views, tight, &report);
+  std::cout << report.ToString() << std::endl;
+  EXPECT_EQ(report.traversal_passes, 2);
+  EXPECT_GT(report.views_over_budget, 0);
+  const MatchLikelihoods m = MatchLikelihoods::FromDensitySet(set);
+  for (int l = 0; l < kTreeLevels; ++l) {
+    EXPECT_LT(Mean(m.target[l]), Mean(m.nontarget[l])) << "level " << l + 1;
+    EXPECT_GT(m.tau[l], 0.0);
+  }
+  tight.max_traversal_passes = 0;
+  EXPECT_FALSE(tight.IsValid());
+}
+
 TEST(TrainLikelihoods, SkipsViewsWhoseTruthIsNotInTheTree) {
   const Fixture& f = Get();
   EXPECT_EQ(f.report.views, static_cast<int>(f.views.size()));

@@ -423,6 +423,65 @@ TEST_F(SyntheticFrameMatching, StatsScoresOrderAndNmsAreConsistent) {
   }
 }
 
+TEST_F(SyntheticFrameMatching, EvaluationBudgetBoundsTheTraversalAndSamplesTheWholeImage) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const std::uint32_t seed = mvpose::testing::TestSeed(4242);
+  std::mt19937 rng(seed);
+  const std::uint64_t key = TestKeys(seed, 1)[0];
+  const SyntheticFrame f = MakeFrame(*t.renderer, t.space->PoseOf(key), cv::Point(6, -3), cv::Point(2, 1), &rng, 8);
+  const ViewFeatures view = ComputeViewFeatures(f.image, f.foreground, f.roi, FeatureOptions{});
+  MatchOptions options;
+  const MatchRun full = RunMatch(tree, view, nullptr, options);
+  std::int64_t total = 0;
+  for (std::int64_t e : full.stats.evaluated) total += e;
+  ASSERT_GT(total, 1000);
+  EXPECT_FALSE(full.stats.budget_exhausted);
+
+  // A budget the traversal does not reach changes nothing.
+  options.max_evaluations = total + 1;
+  const MatchRun roomy = RunMatch(tree, view, nullptr, options);
+  EXPECT_FALSE(roomy.stats.budget_exhausted);
+  ASSERT_EQ(roomy.matches.size(), full.matches.size());
+  for (std::size_t i = 0; i < full.matches.size(); ++i) {
+    EXPECT_EQ(roomy.matches[i].leaf, full.matches[i].leaf);
+    EXPECT_EQ(roomy.matches[i].x, full.matches[i].x);
+    EXPECT_EQ(roomy.matches[i].y, full.matches[i].y);
+  }
+
+  // A quarter of it: never more evaluations than the budget, and the root
+  // locations evaluated still span the image, not its first rows.
+  options.max_evaluations = total / 4;
+  const MatchRun tight = RunMatch(tree, view, nullptr, options);
+  EXPECT_TRUE(tight.stats.budget_exhausted);
+  std::int64_t spent = 0;
+  for (std::int64_t e : tight.stats.evaluated) spent += e;
+  EXPECT_LE(spent, options.max_evaluations);
+  EXPECT_EQ(static_cast<std::int64_t>(tight.evaluations.size()), spent);
+  int y_min_full = INT32_MAX, y_max_full = INT32_MIN, y_min = INT32_MAX, y_max = INT32_MIN;
+  for (const ObservedEvaluation& e : full.evaluations) {
+    if (e.level != 1) continue;
+    y_min_full = std::min(y_min_full, e.y);
+    y_max_full = std::max(y_max_full, e.y);
+  }
+  for (const ObservedEvaluation& e : tight.evaluations) {
+    if (e.level != 1) continue;
+    y_min = std::min(y_min, e.y);
+    y_max = std::max(y_max, e.y);
+  }
+  ASSERT_GT(y_max_full, y_min_full);
+  EXPECT_GE(y_max - y_min, 0.8 * (y_max_full - y_min_full));
+  // What the budget let through is scored as without it.
+  for (const LeafMatch& m : tight.matches) {
+    const auto it = std::find_if(full.matches.begin(), full.matches.end(), [&](const LeafMatch& o) {
+      return o.leaf == m.leaf && o.x == m.x && o.y == m.y;
+    });
+    if (it != full.matches.end()) EXPECT_FLOAT_EQ(it->chamfer, m.chamfer);
+  }
+  options.max_evaluations = -1;
+  EXPECT_FALSE(options.IsValid());
+}
+
 TEST(MatchView, RejectsBadInput) {
   const TinyTree& t = Tiny();
   const ViewFeatures view = HandMadeView(cv::Rect(0, 0, 40, 40), cv::Mat1b());

@@ -40,6 +40,20 @@ struct LikelihoodTrainingOptions {
   // levels 3 and 4 with probability 1 / observe_every, deterministic by a
   // hash).
   int observe_every = 16;
+  // Later passes repeat the second one with the thresholds just learned
+  // while a traversal spends its evaluation budget (a permissive first
+  // estimate makes the traversal visit most of the tree); at most this many
+  // traversal passes in all.
+  int max_traversal_passes = 3;
+  // Evaluation budget per view and traversal pass (MatchOptions::
+  // max_evaluations; 0 = none).
+  std::int64_t max_evaluations_per_view = 4000000;
+  // Off-path scores kept per view and level in a traversal pass.
+  std::int64_t max_samples_per_view = 20000;
+  // Pose-selection non-targets: the best-ranked leaf matches of each view
+  // in the last traversal pass, at most this many (those pose selection
+  // sees first).
+  int max_selection_samples_per_view = 1000;
   std::int64_t max_samples_per_density = 200000;
   // tau_l = this quantile of the true path's level-l posterior.
   double tau_quantile = 0.02;
@@ -62,6 +76,9 @@ struct LikelihoodTrainingReport {
   int true_leaf_found = 0;
   double mean_true_leaf_rank = 0;
   double mean_leaf_matches = 0;
+  int traversal_passes = 0;
+  // Views whose traversal spent its evaluation budget in the last pass.
+  int views_over_budget = 0;
   double seconds = 0;
   std::string ToString() const;
 };

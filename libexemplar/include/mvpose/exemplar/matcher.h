@@ -67,6 +67,12 @@ struct MatchOptions {
   std::array<float, kTreeLevels> chamfer_fallback = {9.f, 8.f, 7.f, 6.f};
   // Safety cap on leaf matches kept after NMS (0 = no cap).
   int max_leaf_matches = 0;
+  // Safety budget of node evaluations per view (0 = none, the method). Once
+  // it is spent no further node is evaluated; the (root, level-1 node) pairs
+  // are then visited in a fixed pseudo-random order, so that what was
+  // evaluated is an even sample of the image rather than its top rows.
+  // MatchStats::budget_exhausted tells when it bound.
+  std::int64_t max_evaluations = 0;
 
   bool IsValid(std::string* why = nullptr) const;
 };
@@ -85,6 +91,7 @@ struct MatchStats {
   std::int64_t leaf_matches_before_nms = 0;
   std::int64_t leaf_matches = 0;
   std::int64_t poses = 0;  // sum of |Pi_s| over the kept leaf matches
+  bool budget_exhausted = false;  // MatchOptions::max_evaluations was reached
   double seconds = 0;
   std::string ToString() const;
 };
