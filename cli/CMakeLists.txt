@@ -1,8 +1,8 @@
 find_package(CLI11 REQUIRED)
-set(MVPOSE_CLI_SOURCES main.cc progress.cc cmd_demo.cc)
+set(MVPOSE_CLI_SOURCES main.cc progress.cc common.cc cmd_demo.cc)
 set(MVPOSE_CLI_DEFINES "")
 # Subcommands whose source exists are compiled in.
-foreach(cmd synth dataset eval render tree run motion adapt shape_error)
+foreach(cmd synth dataset eval render tree run motion adapt shape_error experiment)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_${cmd}.cc AND NOT cmd_${cmd}.cc IN_LIST MVPOSE_SKIP_SOURCES)
     list(APPEND MVPOSE_CLI_SOURCES cmd_${cmd}.cc)
     string(TOUPPER ${cmd} CMD)

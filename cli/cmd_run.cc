@@ -94,20 +94,8 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
                   "(e.g. --stage-report 1 10 50)");
   cmd->add_flag("--print-config", a->print_config, "Print the configuration (every key with its value) and exit");
   *run = [a]() {
-    PipelineConfig config;
-    if (!a->config.empty()) {
-      std::ifstream in(a->config);
-      std::stringstream text;
-      text << in.rdbuf();
-      config = PipelineConfig::FromJson(text.str(), a->config);
-    }
+    PipelineConfig config = LoadPipelineConfig(a->config, a->set);
     if (a->delay >= 0) config.tracker.delay = a->delay;
-    for (const std::string& kv : a->set) {
-      const auto eq = kv.find('=');
-      if (eq == std::string::npos || eq == 0)
-        throw std::invalid_argument("--set expects key=value, got \"" + kv + "\"");
-      config.Set(kv.substr(0, eq), kv.substr(eq + 1));
-    }
     if (a->print_config) {
       std::cout << config.ToJson() << "\n";
       return 0;
@@ -157,6 +145,10 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
         RunDataset(dataset, model, options, [](int done, int total) { ProgressBar("frames", done, total); });
     Progress("wrote " + a->out + " (" + std::to_string(summary.people_records) + " person records in " +
              std::to_string(summary.frames) + " frames)");
+    if (summary.frames_without_person > 0) {
+      Progress(std::to_string(summary.frames_without_person) + " frame(s) without a person blob, e.g.:");
+      for (const std::string& n : summary.notes) Progress("  " + n);
+    }
     if (a->timing) std::cout << summary.seconds.ToTable(summary.frames);
     if (!a->stage_k.empty()) std::cout << summary.stages.ToTable();
     return 0;

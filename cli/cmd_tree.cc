@@ -17,11 +17,6 @@ sq::BodyShape LoadShape(const std::string& path) {
   return path.empty() ? sq::BodyShape::Generic() : sq::ReadBodyShape(path);
 }
 
-std::filesystem::path DefaultSharedDir() {
-  if (const char* env = std::getenv("MVPOSE_SHARED_DIR")) return env;
-  return {};
-}
-
 void Train(RecognitionModel* model, const std::filesystem::path& tree_path, TreeTrainingOptions options) {
   TreeTrainingReport report;
   int last_percent = -1;

@@ -4,10 +4,14 @@
 // status; exceptions are reported by main()).
 #pragma once
 
+#include <filesystem>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
+
+#include "mvpose/pipeline.h"
 
 namespace mvpose::cli {
 
@@ -23,10 +27,17 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run);
 CLI::App* AddMotionCommand(CLI::App& app, Runner* run);
 CLI::App* AddAdaptCommand(CLI::App& app, Runner* run);
 CLI::App* AddShapeErrorCommand(CLI::App& app, Runner* run);
+CLI::App* AddExperimentCommand(CLI::App& app, Runner* run);
 
 // Progress messages on stderr ("mvpose: ..."), and an in-place progress bar
 // when stderr is a terminal.
 void Progress(const std::string& message);
 void ProgressBar(const std::string& label, int done, int total);
+
+// The recogniser configuration of --config FILE (may be empty) with the
+// --set key=value overrides applied in order.
+PipelineConfig LoadPipelineConfig(const std::string& config_file, const std::vector<std::string>& sets);
+// $MVPOSE_SHARED_DIR (the folder holding data/mocap), or empty.
+std::filesystem::path DefaultSharedDir();
 
 }  // namespace mvpose::cli

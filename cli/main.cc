@@ -53,6 +53,9 @@ int main(int argc, char** argv) {
 #ifdef MVPOSE_HAVE_SHAPE_ERROR_COMMAND
   add(&mvpose::cli::AddShapeErrorCommand);
 #endif
+#ifdef MVPOSE_HAVE_EXPERIMENT_COMMAND
+  add(&mvpose::cli::AddExperimentCommand);
+#endif
 
   try {
     app.parse(argc, argv);

@@ -23,6 +23,7 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/papf.cc
   src/adaptation.cc
   src/texture_cue.cc
+  src/experiment.cc
   src/synth/subject.cc
   src/synth/textures.cc
   src/synth/environment.cc

@@ -2,6 +2,7 @@
 // differences and seeded random numbers.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <cstdlib>
 #include <filesystem>
@@ -65,9 +66,13 @@ class TempDir {
  public:
   TempDir() {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    // A counter keeps two folders of one test (e.g. a fixture built inside
+    // it and the test's own) apart.
+    static std::atomic<int> counter{0};
+    const std::string test =
+        info ? std::string(info->test_suite_name()) + "_" + std::string(info->name()) : std::string("global");
     path_ = std::filesystem::temp_directory_path() /
-            ("mvpose_" + std::string(info->test_suite_name()) + "_" + std::string(info->name()) +
-             "_" + std::to_string(::getpid()));
+            ("mvpose_" + test + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
     std::filesystem::remove_all(path_);
     std::filesystem::create_directories(path_);
   }

@@ -268,6 +268,12 @@ std::vector<std::uint8_t> VolumeCarver::Carve(const std::vector<cv::Mat>& masks)
 
 // ---------------------------------------------------------------------------
 
+std::string BlobStats::ToString() const {
+  return std::to_string(components) + " components: " + std::to_string(rejected_small) +
+         " below the voxel minimum, " + std::to_string(rejected_ground) + " too far above the ground, " +
+         std::to_string(rejected_mass) + " failing the mass criterion, " + std::to_string(accepted) + " accepted";
+}
+
 std::vector<VoxelComponent> FindBlobs(const VoxelGrid& grid, const std::vector<std::uint8_t>& occupancy,
                                       const BlobOptions& options, BlobStats* stats) {
   std::string why;

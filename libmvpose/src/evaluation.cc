@@ -134,7 +134,11 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
   Samples all;
   std::map<int, Samples> per_person;
   std::map<int, PersonEvaluation> persons;
-  int correct = 0;
+  int correct = 0, turned = 0;
+  // Heading of the shoulder line in the ground plane.
+  const auto shoulder_line = [](const PersonRecord& p) -> Eigen::Vector2d {
+    return (p.LocationOf(sq::Location::kRightShoulder) - p.LocationOf(sq::Location::kLeftShoulder)).head<2>();
+  };
 
   for (const auto& [frame, gt] : gt_frames) {
     ++result.frames;
@@ -190,6 +194,7 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
       per_person[truth[g].id].Add(d);
       const double dx = all.pose.back();
       if (dx < options.correct_threshold_m) ++correct;
+      if (shoulder_line(e).dot(shoulder_line(truth[g])) < 0) ++turned;
       frame_sum += dx;
       ++fe.matched;
     }
@@ -211,6 +216,7 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
   result.per_location_cm = stats.per_location_cm;
   result.per_location_std_cm = stats.per_location_std_cm;
   result.correct_fraction = stats.count > 0 ? static_cast<double>(correct) / stats.count : kNaN;
+  result.turned_fraction = stats.count > 0 ? static_cast<double>(turned) / stats.count : kNaN;
   for (auto& [id, pe] : persons) {
     pe.errors = Summarise(per_person[id]);
     result.per_person.push_back(pe);
@@ -245,6 +251,7 @@ std::string EvaluationResult::ToJson() const {
   root["extra_frames"] = extra_frames;
   root["correct_fraction"] = Number(correct_fraction);
   root["correct_threshold_cm"] = Number(correct_threshold_cm);
+  root["turned_fraction"] = Number(turned_fraction);
   json people = json::array();
   for (const PersonEvaluation& p : per_person) {
     people.push_back({{"id", p.id},
@@ -280,6 +287,8 @@ std::string EvaluationResult::ToTable() const {
   s << "correct (d_x < " << Fixed1(correct_threshold_cm) << " cm): "
     << (std::isfinite(correct_fraction) ? Fixed1(100.0 * correct_fraction) + " %"
                                         : std::string("n/a"))
+    << "; turned front/back (shoulder line > 90 deg off): "
+    << (std::isfinite(turned_fraction) ? Fixed1(100.0 * turned_fraction) + " %" : std::string("n/a"))
     << "\n\n";
   s << "per-location error, mean/std (cm):\n";
   s << "| |";

@@ -568,6 +568,12 @@ std::string StageReport::ToTable() const {
 std::string RunSummary::ToString() const {
   std::ostringstream s;
   s << frames << " frames, " << people_records << " person records\n" << seconds.ToTable(frames);
+  if (frames_without_person > 0) {
+    s << frames_without_person << " frame(s) without a person blob";
+    for (const std::string& n : notes) s << "\n  " << n;
+    if (frames_without_person > static_cast<int>(notes.size())) s << "\n  ...";
+    s << "\n";
+  }
   return s.str();
 }
 
@@ -739,6 +745,11 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
       };
     }
     FramePreprocessing pre = PreprocessDatasetFrame(rec, dataset, f, images, options.use_true_masks);
+    if (pre.blobs.empty()) {
+      if (++summary.frames_without_person <= 5)
+        summary.notes.push_back("frame " + std::to_string(f) + ": no person blob (" + pre.blob_stats.ToString() +
+                                "; " + std::to_string(pre.occupied_voxels) + " occupied voxels)");
+    }
     // Temporal integration per person (blob -> track by the foot point).
     std::vector<int> track_of_blob;
     std::vector<TrackerOutput> outputs(pre.blobs.size());      // per blob

@@ -12,7 +12,6 @@
 #include "mvpose/synth.h"
 
 namespace mvpose {
-namespace {
 
 std::vector<std::filesystem::path> MocapClips(const std::filesystem::path& shared_dir) {
   std::vector<std::filesystem::path> clips;
@@ -25,8 +24,6 @@ std::vector<std::filesystem::path> MocapClips(const std::filesystem::path& share
   std::sort(clips.begin(), clips.end());
   return clips;
 }
-
-}  // namespace
 
 bool TreeTrainingOptions::IsValid(std::string* why) const {
   auto fail = [&](const std::string& m) {

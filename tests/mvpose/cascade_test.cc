@@ -5,13 +5,19 @@
 #include <cmath>
 #include <iostream>
 #include <memory>
+#include <fstream>
 #include <random>
+#include <sstream>
+
+#include <Eigen/Geometry>
+#include <opencv2/imgcodecs.hpp>
 
 #include "../test_utils.h"
 #include "mvpose/cascade.h"
 #include "mvpose/dataset.h"
 #include "mvpose/exemplar/exemplar_renderer.h"
 #include "mvpose/exemplar/tree_builder.h"
+#include "mvpose/experiment.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
@@ -232,6 +238,71 @@ TEST(Cascade, TrackingRunWritesTrajectoriesAndTheDetectionsOnlyBaseline) {
   // Tracking refuses a frame step (the motion prior is per frame).
   options.frame_step = 2;
   EXPECT_THROW(RunDataset(*fx.dataset, *fx.model, options), std::invalid_argument);
+}
+
+TEST(TrackingExperiment, ComparesTheTrackersOnAGivenSceneAndPoolsTheErrors) {
+  const Fixture& fx = Clean();
+  testing::TempDir out;
+  TrackingExperimentOptions options;
+  options.out_dir = out.path() / "experiment";
+  options.datasets = {fx.dataset->dir()};
+  options.config = FastConfig();
+  options.use_true_masks = true;
+  options.papf_particles = 20;
+  const TrackingExperimentReport report = RunTrackingExperiment(*fx.model, options);
+  ASSERT_EQ(report.scenes.size(), 1u);
+  const TrackingExperimentScene& scene = report.scenes[0];
+  EXPECT_EQ(scene.frames, 4);
+  EXPECT_TRUE(scene.has_papf);
+  const std::filesystem::path dir = options.out_dir / scene.name;
+  // Each column is the evaluation of the file it wrote.
+  const std::pair<const TrackingExperimentRun*, const char*> runs[] = {
+      {&scene.detections, "poses-detections.jsonl"}, {&scene.predictions, "poses-tracked.jsonl"},
+      {&scene.papf, "poses-papf.jsonl"}};
+  for (const auto& [run, file] : runs) {
+    SCOPED_TRACE(file);
+    const EvaluationResult e = Evaluate(ReadFrameRecords(dir / file), fx.truth);
+    EXPECT_EQ(run->evaluation.matched, 4);
+    EXPECT_DOUBLE_EQ(run->evaluation.mean_cm, e.mean_cm);
+    EXPECT_GE(run->evaluation.turned_fraction, 0.0);
+    EXPECT_LE(run->evaluation.turned_fraction, 1.0);
+  }
+  // One scene: the pooled rows are the scene's.
+  EXPECT_EQ(report.predictions.count, 4);
+  EXPECT_NEAR(report.predictions.mean_cm, scene.predictions.evaluation.mean_cm, 1e-9);
+  EXPECT_NEAR(report.predictions.std_cm, scene.predictions.evaluation.std_cm, 1e-9);
+  EXPECT_NEAR(report.papf.mean_cm, scene.papf.evaluation.mean_cm, 1e-9);
+  EXPECT_FALSE(cv::imread((dir / "error.png").string()).empty());
+  std::ifstream table(options.out_dir / "table.md");
+  std::stringstream text;
+  text << table.rdbuf();
+  EXPECT_NE(text.str().find(scene.name), std::string::npos);
+  EXPECT_NE(text.str().find("**all**"), std::string::npos);
+
+  TrackingExperimentOptions bad = options;
+  bad.out_dir.clear();
+  EXPECT_THROW(RunTrackingExperiment(*fx.model, bad), std::invalid_argument);
+}
+
+TEST(TrackingExperiment, HeadingRangeUnwrapsFullTurns) {
+  // The shoulder line turned by 10 degrees per frame for 40 frames: 390
+  // degrees in all, across the +-180 seam several times.
+  std::vector<FrameRecord> truth;
+  const sq::BodyShape shape = sq::BodyShape::Generic();
+  for (int f = 0; f < 40; ++f) {
+    sq::FullBodyPose pose = sq::FullBodyPose::Canonical(Eigen::Vector3d(0, 0, 1.2));
+    FrameRecord r;
+    r.frame = f;
+    r.people.push_back(PersonRecord::FromModel(0, pose, sq::PoseBody(shape, pose)));
+    PersonRecord& p = r.people.back();
+    const Eigen::Vector3d c = p.LocationOf(sq::Location::kTorsoCentre);
+    const Eigen::AngleAxisd turn(f * 10.0 * M_PI / 180, Eigen::Vector3d::UnitZ());
+    for (auto& l : p.locations) l = c + turn * (l - c);
+    truth.push_back(r);
+  }
+  EXPECT_NEAR(HeadingRangeDegrees(truth), 390.0, 1e-6);
+  truth.resize(1);
+  EXPECT_NEAR(HeadingRangeDegrees(truth), 0.0, 1e-12);
 }
 
 }  // namespace

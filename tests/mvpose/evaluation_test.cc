@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 #include <nlohmann/json.hpp>
+#include <Eigen/Geometry>
 #include <opencv2/core.hpp>
 
 #include "mvpose/dataset.h"
@@ -175,6 +176,28 @@ TEST(Evaluation, CorrectFractionAndStd) {
   EXPECT_NEAR(r.mean_cm, 10.0, kTolCm);
   EXPECT_NEAR(r.std_cm, 5.0, kTolCm);
   EXPECT_DOUBLE_EQ(r.correct_fraction, 0.5);
+}
+
+TEST(Evaluation, TurnedFractionCountsShoulderLinesMoreThan90DegreesOff) {
+  std::mt19937 rng(testing::TestSeed());
+  const auto gt = GroundTruth(8, {{0, 0, 1}}, rng);
+  auto est = gt;
+  // Frames 0-2: turned by 180, 120 and 100 degrees about the torso's
+  // vertical; frame 3 by 80; the rest as the truth.
+  const double turn_deg[] = {180, 120, 100, 80};
+  for (int f = 0; f < 4; ++f) {
+    PersonRecord& p = est[f].people[0];
+    const Eigen::Vector3d c = p.LocationOf(sq::Location::kTorsoCentre);
+    const Eigen::AngleAxisd r(turn_deg[f] * M_PI / 180, Eigen::Vector3d::UnitZ());
+    for (auto& l : p.locations) l = c + r * (l - c);
+  }
+  const EvaluationResult r = Evaluate(est, gt);
+  EXPECT_DOUBLE_EQ(r.turned_fraction, 3.0 / 8.0);
+  EXPECT_DOUBLE_EQ(Evaluate(gt, gt).turned_fraction, 0.0);
+  EXPECT_TRUE(std::isnan(Evaluate({}, gt).turned_fraction));
+  const auto j = nlohmann::json::parse(r.ToJson());
+  EXPECT_DOUBLE_EQ(j["turned_fraction"].get<double>(), 3.0 / 8.0);
+  EXPECT_THAT(r.ToTable(), HasSubstr("turned front/back (shoulder line > 90 deg off): 37.5 %"));
 }
 
 TEST(Evaluation, ExtraFramesAndBadInput) {

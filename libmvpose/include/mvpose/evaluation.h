@@ -68,6 +68,10 @@ struct EvaluationResult {
   int extra_frames = 0;         // estimate frames without ground truth (ignored)
   double correct_fraction = 0;  // matched estimates with d_x < correct_threshold_m; NaN if none
   double correct_threshold_cm = 10;
+  // Matched estimates whose shoulder line (left to right shoulder, in the
+  // ground plane) is turned by more than 90 degrees from the truth's: the
+  // front/back confusion of silhouettes; NaN if none matched.
+  double turned_fraction = 0;
   std::vector<double>
       per_frame_cm;  // per ground-truth frame (in frame order), NaN if nothing matched
   std::vector<FrameEvaluation> per_frame;
@@ -76,7 +80,8 @@ struct EvaluationResult {
   // {"mean_cm", "std_cm", "per_location_cm": {"torso": ..., ...},
   //  "per_location_std_cm": {...}, "frames", "missing", "missing_frames",
   //  "matched", "false_positives", "extra_frames", "correct_fraction",
-  //  "correct_threshold_cm", "per_person": [...], "per_frame": [...]};
+  //  "correct_threshold_cm", "turned_fraction", "per_person": [...],
+  //  "per_frame": [...]};
   // NaN is written as null. One line, no trailing newline.
   std::string ToJson() const;
   // Human-readable: the sequence line "mean (std) cm" and the per-location

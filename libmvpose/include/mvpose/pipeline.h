@@ -229,6 +229,10 @@ struct RunSummary {
   bool texture = false;  // the texture cue was used
   StageTimings seconds;
   StageReport stages;  // filled if RunOptions::stage_report_k is set
+  // Frames in which pre-processing found no person, and why for the first
+  // few of them ("frame 3: no person blob: ..." with BlobStats::ToString).
+  int frames_without_person = 0;
+  std::vector<std::string> notes;
   std::string ToString() const;
 };
 

@@ -270,6 +270,9 @@ struct BlobStats {
   int rejected_ground = 0;   // too far above the ground
   int rejected_mass = 0;     // mass criterion not met
   int accepted = 0;
+  // "17 components: 12 below the voxel minimum, 3 too far above the
+  // ground, 2 failing the mass criterion, 0 accepted".
+  std::string ToString() const;
 };
 
 // Connected components of `occupancy` (VolumeCarver::Carve()) that pass the

@@ -52,6 +52,10 @@ struct TreeTrainingReport {
   std::string ToString() const;
 };
 
+// The BVH files under <shared_dir>/data/mocap (recursively), sorted; empty
+// if shared_dir is empty or has no such folder.
+std::vector<std::filesystem::path> MocapClips(const std::filesystem::path& shared_dir);
+
 using TrainingProgress = std::function<void(const std::string& stage, int done, int total)>;
 
 // Learns the matching, selection and rendering-verification likelihoods of

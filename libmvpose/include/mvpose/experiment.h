@@ -1,0 +1,88 @@
+// The tracking experiment of docs/tracking.md §7 (the reference's Table
+// 4.1): on held-out scenes with ground truth, the pose error of detections
+// only, detections + predictions (one `mvpose run --mode track` with
+// --detections-only-out) and the PAPF baseline (`mvpose run --tracker
+// papf`), per scene and pooled over all person-frames, with an
+// error-over-time plot per scene. `mvpose experiment tracking` runs it.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "mvpose/evaluation.h"
+#include "mvpose/pipeline.h"
+#include "mvpose/records.h"
+
+namespace mvpose {
+
+struct TrackingExperimentOptions {
+  std::filesystem::path out_dir;
+  // Held-out datasets with ground truth; empty = generated into
+  // out_dir/scenes (seeds first_seed.., never those of tree training).
+  std::vector<std::filesystem::path> datasets;
+  int scenes = 6;
+  int frames = 100;
+  std::uint32_t first_seed = 91001;
+  int clutter = 2;
+  std::string cameras = "reference";
+  // <shared_dir>/data/mocap/*.bvh: generated scenes alternate procedural
+  // motion (walking, turns, gestures) and these clips; none = procedural.
+  std::filesystem::path shared_dir;
+  // Recognition configuration of both trackers (RunDataset, RunPapf).
+  PipelineConfig config;
+  bool texture = true;
+  bool papf = true;
+  int papf_particles = 200;
+  int threads = 0;  // scene generation (0 = all cores)
+  bool use_true_masks = false;  // diagnostics: the datasets' masks instead of background subtraction
+
+  bool IsValid(std::string* why = nullptr) const;
+};
+
+// One tracker's result on one scene.
+struct TrackingExperimentRun {
+  EvaluationResult evaluation;  // its turned_fraction: the front/back confusion
+  double seconds = 0;
+};
+
+struct TrackingExperimentScene {
+  std::string name;
+  std::filesystem::path dataset;
+  std::string motion;  // "procedural" or the clip's file name
+  // Range of the true heading over the sequence (unwrapped, degrees): 360
+  // and more is a full turn.
+  double turn_degrees = 0;
+  int frames = 0;
+  TrackingExperimentRun detections, predictions, papf;
+  bool has_papf = false;
+};
+
+struct TrackingExperimentReport {
+  std::vector<TrackingExperimentScene> scenes;
+  // Pooled over the person-frames of all scenes: mean and std (cm).
+  struct Pooled {
+    int count = 0;
+    double mean_cm = 0, std_cm = 0;  // NaN without matches
+    double turned_fraction = 0;
+  } detections, predictions, papf;
+  bool has_papf = false;
+  std::vector<std::filesystem::path> written_files;
+
+  // The table (Markdown): one row per scene and tracker, then the pooled rows.
+  std::string ToMarkdown() const;
+};
+
+// Range of the unwrapped heading of the first ground-truth person (degrees).
+double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth);
+
+// Runs the experiment; writes per scene <out_dir>/<name>/poses-*.jsonl and
+// error.png, and <out_dir>/table.md. `progress` gets one line per step.
+// Throws std::invalid_argument for invalid options, std::runtime_error
+// for a dataset without ground truth.
+TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, const TrackingExperimentOptions& options,
+                                               const std::function<void(const std::string&)>& progress = {});
+
+}  // namespace mvpose

@@ -1,0 +1,269 @@
+#include "mvpose/experiment.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+
+#include "mvpose/atomic_file.h"
+#include "mvpose/dataset.h"
+#include "mvpose/papf.h"
+#include "mvpose/plot.h"
+#include "mvpose/synth.h"
+#include "mvpose/training.h"
+
+namespace mvpose {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+double SecondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+std::string Fixed(double x, int digits = 1) {
+  if (!std::isfinite(x)) return "n/a";
+  char b[64];
+  std::snprintf(b, sizeof(b), "%.*f", digits, x);
+  return b;
+}
+
+// Pooled mean and std over person-frames of several evaluations (each
+// contributes its matched count with its own mean and std).
+TrackingExperimentReport::Pooled Pool(const std::vector<const TrackingExperimentRun*>& runs) {
+  TrackingExperimentReport::Pooled p;
+  double sum = 0, sum_sq = 0, turned = 0;
+  for (const TrackingExperimentRun* r : runs) {
+    const EvaluationResult& e = r->evaluation;
+    if (e.matched == 0) continue;
+    p.count += e.matched;
+    sum += e.matched * e.mean_cm;
+    sum_sq += e.matched * (e.std_cm * e.std_cm + e.mean_cm * e.mean_cm);
+    turned += e.matched * e.turned_fraction;
+  }
+  if (p.count == 0) {
+    p.mean_cm = p.std_cm = p.turned_fraction = kNaN;
+    return p;
+  }
+  p.mean_cm = sum / p.count;
+  p.std_cm = std::sqrt(std::max(0.0, sum_sq / p.count - p.mean_cm * p.mean_cm));
+  p.turned_fraction = turned / p.count;
+  return p;
+}
+
+}  // namespace
+
+bool TrackingExperimentOptions::IsValid(std::string* why) const {
+  auto fail = [&](const std::string& m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (out_dir.empty()) return fail("out_dir is empty");
+  if (datasets.empty() && scenes < 1) return fail("scenes must be >= 1 without datasets");
+  if (frames < 2) return fail("frames must be >= 2");
+  if (clutter < 0 || clutter > 3) return fail("clutter must be in 0..3");
+  if (papf_particles < 1) return fail("papf_particles must be >= 1");
+  if (threads < 0) return fail("threads must be >= 0");
+  return true;
+}
+
+double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth) {
+  double lo = 0, hi = 0, unwrapped = 0, previous = kNaN;
+  for (const FrameRecord& r : ground_truth) {
+    if (r.people.empty()) continue;
+    const PersonRecord& p = r.people.front();
+    const Eigen::Vector3d line =
+        p.LocationOf(sq::Location::kRightShoulder) - p.LocationOf(sq::Location::kLeftShoulder);
+    const double heading = std::atan2(line.y(), line.x());
+    if (std::isnan(previous)) {
+      unwrapped = 0;
+    } else {
+      unwrapped += std::remainder(heading - previous, 2 * M_PI);
+    }
+    previous = heading;
+    lo = std::min(lo, unwrapped);
+    hi = std::max(hi, unwrapped);
+  }
+  return (hi - lo) * 180 / M_PI;
+}
+
+TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, const TrackingExperimentOptions& options,
+                                               const std::function<void(const std::string&)>& progress) {
+  std::string why;
+  if (!options.IsValid(&why)) throw std::invalid_argument("tracking experiment: " + why);
+  auto say = [&](const std::string& s) {
+    if (progress) progress(s);
+  };
+  namespace fs = std::filesystem;
+  fs::create_directories(options.out_dir);
+  TrackingExperimentReport report;
+
+  // 1. The scenes.
+  std::vector<fs::path> datasets = options.datasets;
+  std::vector<std::string> motions(datasets.size(), "given");
+  if (datasets.empty()) {
+    const std::vector<fs::path> clips = MocapClips(options.shared_dir);
+    for (int i = 0; i < options.scenes; ++i) {
+      SynthOptions so;
+      so.out_dir = options.out_dir / "scenes" / ("scene" + std::to_string(i));
+      so.frames = options.frames;
+      so.seed = options.first_seed + static_cast<std::uint32_t>(i);
+      so.cameras = options.cameras;
+      so.clutter = options.clutter;
+      so.overwrite = true;
+      so.threads = options.threads;
+      // Even scenes: procedural motion (turns included); odd: motion capture.
+      if (!clips.empty() && i % 2 == 1) so.motion = clips[(static_cast<std::size_t>(i) * 11 + 3) % clips.size()].string();
+      const std::string motion = so.motion == "procedural" ? so.motion : fs::path(so.motion).filename().string();
+      const bool reuse = fs::exists(so.out_dir / "dataset.json") && fs::exists(so.out_dir / "groundtruth.jsonl");
+      if (reuse) {
+        // Same options give byte-identical scenes: a scene of an earlier
+        // (interrupted) run is reused if its generator options are equal.
+        const Dataset existing = Dataset::Open(so.out_dir);
+        if (existing.info().num_frames != so.frames) throw std::runtime_error(
+            so.out_dir.string() + ": an existing scene with " + std::to_string(existing.info().num_frames) +
+            " frames, expected " + std::to_string(so.frames) + " (remove it or choose another --out)");
+        say("scene " + std::to_string(i + 1) + "/" + std::to_string(options.scenes) + ": reusing " +
+            so.out_dir.string());
+      } else {
+        say("scene " + std::to_string(i + 1) + "/" + std::to_string(options.scenes) + ": generating " +
+            std::to_string(so.frames) + " frames, seed " + std::to_string(so.seed) + ", motion " + motion);
+        GenerateScene(so);
+      }
+      datasets.push_back(so.out_dir);
+      motions.push_back(motion);
+    }
+  }
+
+  // 2. Both trackers on every scene.
+  for (std::size_t i = 0; i < datasets.size(); ++i) {
+    const Dataset dataset = Dataset::Open(datasets[i]);
+    if (!dataset.HasGroundTruth())
+      throw std::runtime_error(datasets[i].string() + ": no groundtruth.jsonl (the experiment needs ground truth)");
+    const std::vector<FrameRecord> truth = dataset.LoadGroundTruth();
+    TrackingExperimentScene scene;
+    scene.name = datasets[i].filename().string();
+    if (scene.name.empty()) scene.name = datasets[i].parent_path().filename().string();
+    scene.name = std::to_string(i) + "-" + scene.name;
+    scene.dataset = datasets[i];
+    scene.motion = motions[i];
+    scene.frames = dataset.info().num_frames;
+    scene.turn_degrees = HeadingRangeDegrees(truth);
+    const fs::path dir = options.out_dir / scene.name;
+    fs::create_directories(dir);
+    const std::string tag = "[" + std::to_string(i + 1) + "/" + std::to_string(datasets.size()) + "] ";
+
+    RunOptions run;
+    run.out = dir / "poses-tracked.jsonl";
+    run.detections_only_out = dir / "poses-detections.jsonl";
+    run.config = options.config;
+    run.mode = RunOptions::Mode::kTrack;
+    run.texture = options.texture;
+    run.use_true_masks = options.use_true_masks;
+    say(tag + "tracking " + datasets[i].string() + " (" + std::to_string(scene.frames) + " frames)");
+    const auto t0 = std::chrono::steady_clock::now();
+    RunDataset(dataset, model, run, [&](int done, int total) {
+      if (done == total || done % std::max(1, total / 5) == 0)
+        say(tag + "  frames " + std::to_string(done) + "/" + std::to_string(total));
+    });
+    const double track_seconds = SecondsSince(t0);
+    scene.predictions.evaluation = Evaluate(ReadFrameRecords(run.out), truth);
+    scene.detections.evaluation = Evaluate(ReadFrameRecords(run.detections_only_out), truth);
+    scene.predictions.seconds = scene.detections.seconds = track_seconds;
+    report.written_files.push_back(run.out);
+    report.written_files.push_back(run.detections_only_out);
+
+    if (options.papf) {
+      PapfRunOptions papf;
+      papf.out = dir / "poses-papf.jsonl";
+      papf.config = options.config;
+      papf.papf.particles = options.papf_particles;
+      papf.use_true_masks = options.use_true_masks;
+      say(tag + "PAPF baseline (" + std::to_string(options.papf_particles) + " particles x 4 layers)");
+      const auto t1 = std::chrono::steady_clock::now();
+      RunPapf(dataset, model, papf, [&](int done, int total) {
+        if (done == total || done % std::max(1, total / 5) == 0)
+          say(tag + "  frames " + std::to_string(done) + "/" + std::to_string(total));
+      });
+      scene.papf.seconds = SecondsSince(t1);
+      scene.papf.evaluation = Evaluate(ReadFrameRecords(papf.out), truth);
+      scene.has_papf = true;
+      report.written_files.push_back(papf.out);
+    }
+
+    // Error over time.
+    std::vector<PlotSeries> series;
+    auto add = [&](const std::string& label, const EvaluationResult& e, cv::Scalar colour) {
+      PlotSeries s;
+      s.label = label + " " + Fixed(e.mean_cm) + " cm";
+      for (const FrameEvaluation& f : e.per_frame) {
+        s.x.push_back(f.frame);
+        s.y.push_back(f.mean_cm);
+      }
+      s.colour = colour;
+      s.markers = false;
+      series.push_back(std::move(s));
+    };
+    add("detections only", scene.detections.evaluation, cv::Scalar(60, 160, 60));
+    add("detections + predictions", scene.predictions.evaluation, cv::Scalar(200, 90, 30));
+    if (scene.has_papf) add("PAPF", scene.papf.evaluation, cv::Scalar(40, 40, 200));
+    PlotOptions po;
+    po.title = scene.name + ": pose error over time (" + scene.motion + ", true heading range " +
+               Fixed(scene.turn_degrees, 0) + " deg)";
+    po.x_label = "frame";
+    po.y_label = "pose error (cm)";
+    po.y_min = 0;
+    po.threshold = 10;
+    po.threshold_label = "10 cm";
+    const fs::path plot = dir / "error.png";
+    WriteImageFile(plot, DrawLinePlot(series, po));
+    report.written_files.push_back(plot);
+    say(tag + "detections only " + Fixed(scene.detections.evaluation.mean_cm) + " cm, + predictions " +
+        Fixed(scene.predictions.evaluation.mean_cm) + " cm" +
+        (scene.has_papf ? ", PAPF " + Fixed(scene.papf.evaluation.mean_cm) + " cm" : std::string()));
+    report.scenes.push_back(std::move(scene));
+    report.has_papf = options.papf;
+
+    // The table so far (an interrupted run keeps the finished scenes).
+    std::vector<const TrackingExperimentRun*> det, pred, pf;
+    for (const TrackingExperimentScene& s : report.scenes) {
+      det.push_back(&s.detections);
+      pred.push_back(&s.predictions);
+      if (s.has_papf) pf.push_back(&s.papf);
+    }
+    report.detections = Pool(det);
+    report.predictions = Pool(pred);
+    report.papf = Pool(pf);
+    WriteFileAtomically(options.out_dir / "table.md", report.ToMarkdown());
+  }
+  report.written_files.push_back(options.out_dir / "table.md");
+  return report;
+}
+
+std::string TrackingExperimentReport::ToMarkdown() const {
+  std::ostringstream s;
+  s << "| scene | motion | frames | heading range (deg) | detections only (cm) | detections + predictions (cm) |"
+    << (has_papf ? " PAPF (cm) |" : "") << "\n";
+  s << "|---|---|---|---|---|---|" << (has_papf ? "---|" : "") << "\n";
+  auto cell = [](const EvaluationResult& e) {
+    return Fixed(e.mean_cm) + " (" + Fixed(e.std_cm) + "), turned " + Fixed(100 * e.turned_fraction, 0) + " %";
+  };
+  for (const TrackingExperimentScene& sc : scenes) {
+    s << "| " << sc.name << " | " << sc.motion << " | " << sc.frames << " | " << Fixed(sc.turn_degrees, 0) << " | "
+      << cell(sc.detections.evaluation) << " | " << cell(sc.predictions.evaluation) << " |";
+    if (has_papf) s << " " << (sc.has_papf ? cell(sc.papf.evaluation) : std::string("-")) << " |";
+    s << "\n";
+  }
+  auto pooled = [](const Pooled& p) {
+    return Fixed(p.mean_cm) + " (" + Fixed(p.std_cm) + "), turned " + Fixed(100 * p.turned_fraction, 0) + " %";
+  };
+  s << "| **all** | | " << detections.count << " person-frames | | " << pooled(detections) << " | "
+    << pooled(predictions) << " |" << (has_papf ? " " + pooled(papf) + " |" : "") << "\n";
+  s << "\nmean (std) pose error over the matched person-frames; \"turned\": estimates whose shoulder line is more "
+       "than 90 degrees off the truth's (front/back confusion).\n";
+  return s.str();
+}
+
+}  // namespace mvpose
