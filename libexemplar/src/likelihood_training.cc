@@ -164,7 +164,11 @@ TruePath PathOf(const ExemplarTree& tree, const std::vector<std::uint32_t>& pare
 
 DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<TrainingView>& views,
                             const LikelihoodTrainingOptions& options,
-                            LikelihoodTrainingReport* report) {
+                            LikelihoodTrainingReport* report, const TrainingProgressFn& progress) {
+  const int num_views = static_cast<int>(views.size());
+  auto say = [&](const std::string& stage, int done, int total) {
+    if (progress) progress(stage, done, total);
+  };
   const auto t0 = std::chrono::steady_clock::now();
   std::string why;
   if (!options.IsValid(&why)) throw std::invalid_argument("likelihood training options: " + why);
@@ -204,6 +208,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   std::vector<double> select_target;
   std::mt19937 rng(options.seed);
   for (std::size_t v = 0; v < views.size(); ++v) {
+    say("matching: random non-targets", static_cast<int>(v), num_views);
     if (!truth[v].valid) continue;
     const ViewFeatures& f = *views[v].features;
     for (int l = 1; l <= kTreeLevels; ++l) {
@@ -266,7 +271,9 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   for (int pass = 0; pass < options.max_traversal_passes; ++pass) {
     for (auto& n : nontarget) n.clear();
     int over_budget = 0;
+    const std::string stage = "matching: traversal pass " + std::to_string(pass + 1);
     for (std::size_t v = 0; v < views.size(); ++v) {
+      say(stage, static_cast<int>(v), num_views);
       if (!truth[v].valid) continue;
       const ViewFeatures& f = *views[v].features;
       const TruePath& path = truth[v].path;
@@ -324,6 +331,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
     for (std::size_t v = 0; v < views.size(); ++v)
       for (std::size_t k = 0; k < last_matches[v].size(); ++k) jobs.emplace_back(v, k);
     std::vector<double> scores(jobs.size());
+    say("selection scores", 0, static_cast<int>(jobs.size()));
     tbb::parallel_for(std::size_t{0}, jobs.size(), [&](std::size_t j) {
       const ViewFeatures& f = *views[jobs[j].first].features;
       const LeafMatch& lm = last_matches[jobs[j].first][jobs[j].second];
@@ -342,6 +350,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
   std::int64_t found = 0;
   double rank_sum = 0, matches_sum = 0;
   for (std::size_t v = 0; v < views.size(); ++v) {
+    say("match statistics", static_cast<int>(v), num_views);
     if (!truth[v].valid) continue;
     const std::vector<LeafMatch> matches = MatchView(tree, *views[v].features, &m, budgeted);
     matches_sum += static_cast<double>(matches.size());

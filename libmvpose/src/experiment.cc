@@ -248,7 +248,8 @@ std::string TrackingExperimentReport::ToMarkdown() const {
     << (has_papf ? " PAPF (cm) |" : "") << "\n";
   s << "|---|---|---|---|---|---|" << (has_papf ? "---|" : "") << "\n";
   auto cell = [](const EvaluationResult& e) {
-    return Fixed(e.mean_cm) + " (" + Fixed(e.std_cm) + "), turned " + Fixed(100 * e.turned_fraction, 0) + " %";
+    return Fixed(e.mean_cm) + " (" + Fixed(e.std_cm) + "), turned " + Fixed(100 * e.turned_fraction, 0) + " %, " +
+           std::to_string(e.matched) + "/" + std::to_string(e.matched + e.missing);
   };
   for (const TrackingExperimentScene& sc : scenes) {
     s << "| " << sc.name << " | " << sc.motion << " | " << sc.frames << " | " << Fixed(sc.turn_degrees, 0) << " | "
@@ -262,7 +263,8 @@ std::string TrackingExperimentReport::ToMarkdown() const {
   s << "| **all** | | " << detections.count << " person-frames | | " << pooled(detections) << " | "
     << pooled(predictions) << " |" << (has_papf ? " " + pooled(papf) + " |" : "") << "\n";
   s << "\nmean (std) pose error over the matched person-frames; \"turned\": estimates whose shoulder line is more "
-       "than 90 degrees off the truth's (front/back confusion).\n";
+       "than 90 degrees off the truth's (front/back confusion); matched / ground-truth person-frames (a frame "
+       "without an estimate, e.g. no person blob, is not in the error).\n";
   return s.str();
 }
 

@@ -205,15 +205,44 @@ cv::Mat DrawLinePlot(const std::vector<PlotSeries>& series, const PlotOptions& o
     const cv::Rect dst(x, y, rotated.cols, std::min(rotated.rows, img.rows - y));
     rotated(cv::Rect(0, 0, dst.width, dst.height)).copyTo(img(dst));
   }
-  int legend_x = a.x + a.width;
-  for (auto it = series.rbegin(); it != series.rend(); ++it) {
-    if (it->label.empty()) continue;
+  // Legend: in one row right of the title when it fits there, else stacked
+  // in the plot area's top right corner on a white box.
+  int title_end = a.x;
+  if (!options.title.empty()) {
     int base = 0;
-    const cv::Size ts = cv::getTextSize(it->label, kFont, 0.45, 1, &base);
-    legend_x -= ts.width + 30;
-    cv::line(img, {legend_x, 22}, {legend_x + 20, 22}, it->colour, 2, cv::LINE_AA);
-    cv::putText(img, it->label, {legend_x + 24, 22 + ts.height / 2}, kFont, 0.45, kText, 1, cv::LINE_AA);
-    legend_x -= 10;
+    title_end += cv::getTextSize(options.title, kFont, 0.6, 1, &base).width;
+  }
+  std::vector<std::pair<const PlotSeries*, cv::Size>> entries;
+  int row_width = 0, widest = 0;
+  for (const PlotSeries& ps : series) {
+    if (ps.label.empty()) continue;
+    int base = 0;
+    const cv::Size ts = cv::getTextSize(ps.label, kFont, 0.45, 1, &base);
+    entries.emplace_back(&ps, ts);
+    row_width += ts.width + 40;
+    widest = std::max(widest, ts.width);
+  }
+  if (a.x + a.width - row_width >= title_end + 10) {
+    int legend_x = a.x + a.width;
+    for (auto it = entries.rbegin(); it != entries.rend(); ++it) {
+      legend_x -= it->second.width + 30;
+      cv::line(img, {legend_x, 22}, {legend_x + 20, 22}, it->first->colour, 2, cv::LINE_AA);
+      cv::putText(img, it->first->label, {legend_x + 24, 22 + it->second.height / 2}, kFont, 0.45, kText, 1,
+                  cv::LINE_AA);
+      legend_x -= 10;
+    }
+  } else if (!entries.empty()) {
+    const int line_h = 18;
+    const cv::Rect box(a.x + a.width - widest - 44, a.y + 6, widest + 38,
+                       static_cast<int>(entries.size()) * line_h + 8);
+    cv::rectangle(img, box, cv::Scalar(255, 255, 255), cv::FILLED);
+    cv::rectangle(img, box, cv::Scalar(190, 190, 190), 1);
+    for (std::size_t i = 0; i < entries.size(); ++i) {
+      const int y = box.y + 4 + line_h / 2 + static_cast<int>(i) * line_h;
+      cv::line(img, {box.x + 6, y}, {box.x + 26, y}, entries[i].first->colour, 2, cv::LINE_AA);
+      cv::putText(img, entries[i].first->label, {box.x + 30, y + entries[i].second.height / 2}, kFont, 0.45, kText,
+                  1, cv::LINE_AA);
+    }
   }
   return img;
 }

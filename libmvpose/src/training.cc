@@ -150,10 +150,8 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
   rep.views = static_cast<int>(views.size());
 
   // 3. Matching and selection likelihoods.
-  say("matching likelihoods", 0, 1);
-  exemplar::DensitySet set = exemplar::TrainLikelihoods(*model->tree, views, options.likelihood, &rep.exemplar);
+  exemplar::DensitySet set = exemplar::TrainLikelihoods(*model->tree, views, options.likelihood, &rep.exemplar, say);
   model->SetLikelihoods(set);
-  say("matching likelihoods", 1, 1);
 
   // 4. Rendering-verification classes: O_c of the true pose (+) and of
   // cascade hypotheses further than correct_distance from it (-).

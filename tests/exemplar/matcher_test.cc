@@ -476,7 +476,9 @@ TEST_F(SyntheticFrameMatching, EvaluationBudgetBoundsTheTraversalAndSamplesTheWh
     const auto it = std::find_if(full.matches.begin(), full.matches.end(), [&](const LeafMatch& o) {
       return o.leaf == m.leaf && o.x == m.x && o.y == m.y;
     });
-    if (it != full.matches.end()) EXPECT_FLOAT_EQ(it->chamfer, m.chamfer);
+    if (it != full.matches.end()) {
+      EXPECT_FLOAT_EQ(it->chamfer, m.chamfer);
+    }
   }
   options.max_evaluations = -1;
   EXPECT_FALSE(options.IsValid());

@@ -162,6 +162,44 @@ TEST(PlotTest, ThresholdAndDataLandOnTheRowsOfTheirValues) {
   EXPECT_GT(d_n, axes.area.width / 2);
 }
 
+TEST(PlotTest, LegendMovesIntoThePlotWhenTheTitleLeavesNoRoom) {
+  // Series without finite values: their colours appear only in the legend.
+  const cv::Scalar colours[] = {{200, 0, 0}, {0, 160, 0}, {0, 0, 200}};
+  std::vector<PlotSeries> series;
+  for (int k = 0; k < 3; ++k) {
+    PlotSeries s;
+    s.label = "a fairly long series label " + std::to_string(k);
+    s.colour = colours[k];
+    s.x = {0, 1};
+    s.y = {std::nan(""), std::nan("")};
+    series.push_back(s);
+  }
+  PlotOptions o;
+  o.width = 900;
+  o.x_min = 0;
+  o.x_max = 1;
+  o.y_min = 0;
+  o.y_max = 1;
+  const PlotAxes axes = ComputePlotAxes(series, o);
+  const cv::Rect above(0, 0, o.width, axes.area.y), inside = axes.area;
+  for (const bool long_title : {false, true}) {
+    SCOPED_TRACE(long_title ? "long title" : "short title");
+    o.title = long_title ? "a title long enough to reach far into the right half of the image, over the legend" : "t";
+    const cv::Mat img = DrawLinePlot(series, o);
+    for (const cv::Scalar& c : colours) {
+      const int n_above = cv::countNonZero(ColourMask(img(above), c));
+      const int n_inside = cv::countNonZero(ColourMask(img(inside), c));
+      if (long_title) {
+        EXPECT_EQ(n_above, 0);
+        EXPECT_GT(n_inside, 10);
+      } else {
+        EXPECT_GT(n_above, 10);
+        EXPECT_EQ(n_inside, 0);
+      }
+    }
+  }
+}
+
 TEST(PlotTest, RejectsBadInput) {
   PlotSeries s;
   s.x = {1, 2, 3};

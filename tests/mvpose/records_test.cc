@@ -76,8 +76,9 @@ void ExpectSamePerson(const PersonRecord& a, const PersonRecord& b) {
     EXPECT_EQ(a.candidates[i].pose_dim, b.candidates[i].pose_dim);
     EXPECT_EQ(a.candidates[i].position, b.candidates[i].position);
     EXPECT_EQ(a.candidates[i].has_locations, b.candidates[i].has_locations);
-    if (a.candidates[i].has_locations)
+    if (a.candidates[i].has_locations) {
       for (int l = 0; l < sq::kNumLocations; ++l) EXPECT_EQ(a.candidates[i].locations[l], b.candidates[i].locations[l]);
+    }
     EXPECT_EQ(a.candidates[i].probability, b.candidates[i].probability);
     EXPECT_EQ(a.candidates[i].trajectory_rank, b.candidates[i].trajectory_rank);
   }

@@ -9,6 +9,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -98,8 +99,12 @@ TruePath PathOf(const ExemplarTree& tree, const std::vector<std::uint32_t>& pare
 
 // Learns every density matching and pose selection need; the result holds
 // MatchLikelihoods and SelectionLikelihoods (AddTo) plus provenance.
+// `progress` (optional) is called with a stage name ("matching: random
+// non-targets", "matching: traversal pass K", "selection scores", "match
+// statistics") and the views (or matches) done of the total.
+using TrainingProgressFn = std::function<void(const std::string& stage, int done, int total)>;
 DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<TrainingView>& views,
                             const LikelihoodTrainingOptions& options,
-                            LikelihoodTrainingReport* report = nullptr);
+                            LikelihoodTrainingReport* report = nullptr, const TrainingProgressFn& progress = {});
 
 }  // namespace mvpose::exemplar
