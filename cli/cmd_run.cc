@@ -40,6 +40,7 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     int frames = -1;
     bool true_masks = false;
     bool print_config = false;
+    std::string masks_out;
     std::vector<int> stage_k;
   };
   auto a = std::make_shared<Args>();
@@ -89,6 +90,9 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
   cmd->add_option("--first-frame", a->first, "First frame (default: the dataset's)");
   cmd->add_option("--frames", a->frames, "Number of frames (default: all)");
   cmd->add_flag("--true-masks", a->true_masks, "Use the dataset's true foreground masks (diagnostics)");
+  cmd->add_option("--masks-out", a->masks_out,
+                  "Diagnostics: write DIR/frame_<F>.png per frame, the views with the foreground of background "
+                  "subtraction (red) and the person blobs' masks and ROIs (green)");
   cmd->add_option("--stage-report", a->stage_k,
                   "With ground truth: print the error of the best among the top K after each stage, for these K "
                   "(e.g. --stage-report 1 10 50)");
@@ -140,6 +144,7 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     options.first_frame = a->first;
     options.num_frames = a->frames;
     options.use_true_masks = a->true_masks;
+    options.masks_out = a->masks_out;
     options.stage_report_k = a->stage_k;
     const RunSummary summary =
         RunDataset(dataset, model, options, [](int done, int total) { ProgressBar("frames", done, total); });

@@ -30,6 +30,8 @@ bool BackgroundOptions::IsValid(std::string* why) const {
   if (!(bootstrap_outlier_threshold > 0)) return fail("bootstrap_outlier_threshold must be > 0");
   if (protect_period < 0) return fail("protect_period must be >= 0");
   if (protect_dilation_px < 0) return fail("protect_dilation_px must be >= 0");
+  if (!(closing_fraction >= 0 && closing_fraction <= 0.2))
+    return fail("closing_fraction = " + std::to_string(closing_fraction) + ": expected 0..0.2");
   if (median_filter > 1 && median_filter % 2 == 0)
     return fail("median_filter = " + std::to_string(median_filter) + ": expected 0, 1 or an odd size");
   return true;
@@ -219,6 +221,10 @@ cv::Mat BackgroundModel::Postprocess(const cv::Mat& raw) const {
   // 255 = foreground, 127 = shadow (treated as background), 0 = background.
   cv::Mat fg = raw > 200;
   if (options_.median_filter > 1) cv::medianBlur(fg, fg, options_.median_filter);
+  const int d = 2 * static_cast<int>(std::lround(0.5 * (options_.closing_fraction * fg.rows - 1))) + 1;
+  if (options_.closing_fraction > 0 && d >= 3) {
+    cv::morphologyEx(fg, fg, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(d, d)));
+  }
   return fg;
 }
 

@@ -258,9 +258,12 @@ std::string TrackingExperimentReport::ToMarkdown() const {
     s << "\n";
   }
   auto pooled = [](const Pooled& p) {
-    return Fixed(p.mean_cm) + " (" + Fixed(p.std_cm) + "), turned " + Fixed(100 * p.turned_fraction, 0) + " %";
+    return Fixed(p.mean_cm) + " (" + Fixed(p.std_cm) + "), turned " + Fixed(100 * p.turned_fraction, 0) + " %, " +
+           std::to_string(p.count) + " matched";
   };
-  s << "| **all** | | " << detections.count << " person-frames | | " << pooled(detections) << " | "
+  int frames = 0;
+  for (const TrackingExperimentScene& sc : scenes) frames += sc.frames;
+  s << "| **all** | | " << frames << " | | " << pooled(detections) << " | "
     << pooled(predictions) << " |" << (has_papf ? " " + pooled(papf) + " |" : "") << "\n";
   s << "\nmean (std) pose error over the matched person-frames; \"turned\": estimates whose shoulder line is more "
        "than 90 degrees off the truth's (front/back confusion); matched / ground-truth person-frames (a frame "

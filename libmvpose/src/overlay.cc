@@ -186,6 +186,53 @@ OverlayModels OverlayModels::ForDataset(const Dataset& dataset, const std::optio
   return m;
 }
 
+cv::Mat DrawPreprocessingOverlay(const std::vector<cv::Mat>& images, const FramePreprocessing& pre, double scale) {
+  if (!(scale > 0 && scale <= 4)) throw std::invalid_argument("DrawPreprocessingOverlay: scale must be in (0, 4]");
+  std::vector<cv::Mat> tiles;
+  for (std::size_t v = 0; v < images.size(); ++v) {
+    cv::Mat bgr;
+    if (images[v].channels() == 1) {
+      cv::cvtColor(images[v], bgr, cv::COLOR_GRAY2BGR);
+    } else {
+      bgr = images[v].clone();
+    }
+    cv::Mat dimmed = 0.6 * bgr;
+    if (v < pre.foreground.size() && !pre.foreground[v].empty() && pre.foreground[v].size() == bgr.size()) {
+      cv::Mat red(bgr.size(), CV_8UC3, cv::Scalar(40, 40, 230));
+      cv::Mat tinted;
+      cv::addWeighted(bgr, 0.45, red, 0.55, 0, tinted);
+      tinted.copyTo(dimmed, pre.foreground[v] > 0);
+    }
+    for (const PersonBlob& b : pre.blobs) {
+      if (v < b.masks.size() && !b.masks[v].empty()) {
+        std::vector<std::vector<cv::Point>> contours;
+        cv::findContours(b.masks[v].clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+        cv::drawContours(dimmed, contours, -1, cv::Scalar(60, 220, 60), 2, cv::LINE_AA);
+      }
+      if (v < b.rois.size() && !b.rois[v].empty()) cv::rectangle(dimmed, b.rois[v], cv::Scalar(60, 220, 60), 1);
+    }
+    cv::Mat small;
+    cv::resize(dimmed, small, cv::Size(), scale, scale, cv::INTER_AREA);
+    tiles.push_back(small);
+  }
+  if (tiles.empty()) throw std::invalid_argument("DrawPreprocessingOverlay: no images");
+  const int rows = std::max_element(tiles.begin(), tiles.end(), [](const cv::Mat& a, const cv::Mat& b) {
+                     return a.rows < b.rows;
+                   })->rows;
+  for (cv::Mat& t : tiles)
+    if (t.rows < rows) cv::copyMakeBorder(t, t, 0, rows - t.rows, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(255, 255, 255));
+  cv::Mat row;
+  cv::hconcat(tiles, row);
+  cv::Mat out(row.rows + 44, row.cols, CV_8UC3, cv::Scalar(255, 255, 255));
+  row.copyTo(out(cv::Rect(0, 44, row.cols, row.rows)));
+  const std::string line1 = "frame " + std::to_string(pre.frame) + ": " + std::to_string(pre.blobs.size()) +
+                            " person blob(s), " + std::to_string(pre.occupied_voxels) + " occupied voxels";
+  cv::putText(out, line1, {8, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+  cv::putText(out, pre.blob_stats.ToString() + "  (red: foreground, green: blob masks and ROIs)", {8, 37},
+              cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+  return out;
+}
+
 cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord* ground_truth,
                            const FrameRecord* estimate, const OverlayModels& models, double scale,
                            const std::string& note) {

@@ -16,6 +16,8 @@
 #include "mvpose/adapt/contour_objective.h"
 #include "mvpose/adapt/local_optimizer.h"
 #include "mvpose/atomic_file.h"
+#include "mvpose/overlay.h"
+#include "mvpose/plot.h"
 #include "mvpose/sq/metrics.h"
 
 namespace mvpose {
@@ -40,6 +42,8 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"preprocess.background.var_threshold", &p.background.var_threshold},
       {"preprocess.background.learning_rate", &p.background.learning_rate},
       {"preprocess.background.bootstrap_frames", &p.background.bootstrap_frames},
+      {"preprocess.background.median_filter", &p.background.median_filter},
+      {"preprocess.background.closing_fraction", &p.background.closing_fraction},
       {"preprocess.carving.min_views", &p.carving.min_views},
       {"preprocess.blobs.min_voxels", &p.blobs.min_voxels},
       {"preprocess.blobs.min_mass", &p.blobs.min_mass},
@@ -745,6 +749,11 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
       };
     }
     FramePreprocessing pre = PreprocessDatasetFrame(rec, dataset, f, images, options.use_true_masks);
+    if (!options.masks_out.empty()) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "frame_%06d.png", f);
+      WriteImageFile(options.masks_out / name, DrawPreprocessingOverlay(images, pre));
+    }
     if (pre.blobs.empty()) {
       if (++summary.frames_without_person <= 5)
         summary.notes.push_back("frame " + std::to_string(f) + ": no person blob (" + pre.blob_stats.ToString() +

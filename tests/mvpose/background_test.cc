@@ -206,6 +206,40 @@ TEST(Background, PlateOutliersAreCleanedByTheMedian) {
   EXPECT_LT(found(BackgroundBootstrap::kLearningPass), 0.1);
 }
 
+TEST(Background, ClosingFillsHolesThatBackgroundColouredClothesLeave) {
+  // The subject's rectangle shows the background through a grid of 4 x 4
+  // pixel holes every 8 pixels (clothes the colour of what is behind).
+  Sequence seq(testing::TestSeed());
+  std::vector<std::vector<cv::Mat>> plates;
+  for (int k = 0; k < 5; ++k) plates.push_back(Plate(seq));
+  const cv::Rect subject(100, 50, 60, 120);
+  const cv::Mat plain = seq.Render({}, {});
+  cv::Mat holed = seq.Render(subject, {});
+  for (int y = subject.y + 4; y + 4 <= subject.br().y - 4; y += 8)
+    for (int x = subject.x + 4; x + 4 <= subject.br().x - 4; x += 8)
+      plain(cv::Rect(x, y, 4, 4)).copyTo(holed(cv::Rect(x, y, 4, 4)));
+  const std::vector<cv::Mat> frame = {holed, holed};
+  auto mask = [&](double fraction) {
+    BackgroundOptions o;
+    o.closing_fraction = fraction;
+    BackgroundModel model(2, o);
+    model.BootstrapFromPlates([&](int k) { return plates.at(k); }, 5);
+    return model.Classify(frame)[0];
+  };
+  const cv::Mat inner = RectMask(cv::Rect(subject.x + 4, subject.y + 4, subject.width - 8, subject.height - 8));
+  const auto filled = [&](const cv::Mat& m) {
+    return cv::countNonZero(m & inner) / static_cast<double>(cv::countNonZero(inner));
+  };
+  const cv::Mat open = mask(0), closed = mask(0.03);  // 0.03 x 240 rows: a 7-pixel kernel
+  EXPECT_LT(filled(open), 0.9);
+  EXPECT_GT(filled(closed), 0.99);
+  // The outline stays where it was.
+  EXPECT_GT(IoU(closed, RectMask(subject)), 0.95);
+  BackgroundOptions bad;
+  bad.closing_fraction = -0.1;
+  EXPECT_FALSE(bad.IsValid());
+}
+
 TEST(Background, PlateBootstrapRejectsBadInput) {
   BackgroundModel model(2);
   const auto ok = [](int) { return std::vector<cv::Mat>(2, cv::Mat(kH, kW, CV_8UC3, cv::Scalar::all(90))); };

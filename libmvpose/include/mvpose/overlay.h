@@ -16,6 +16,7 @@
 #include <opencv2/core.hpp>
 
 #include "mvpose/dataset.h"
+#include "mvpose/preprocess.h"
 #include "mvpose/records.h"
 #include "mvpose/sq/body.h"
 #include "mvpose/sq/kinematics.h"
@@ -102,6 +103,13 @@ struct RenderSummary {
 
   std::string ToString() const;
 };
+
+// Pre-processing at a glance: the views side by side (scaled by `scale`),
+// the background-subtraction foreground tinted red, each person blob's
+// re-projected mask outlined in green with its ROI, and a caption with the
+// frame, the blob statistics and the occupied voxels.
+cv::Mat DrawPreprocessingOverlay(const std::vector<cv::Mat>& images, const FramePreprocessing& pre,
+                                 double scale = 0.5);
 
 // Writes OUT/frame_<F>.png (F zero-padded to 6 digits) for each selected
 // frame (thinned by png_step), OUT/overlay.mp4 if options.video (if the writer cannot open, a

@@ -204,6 +204,9 @@ struct RunOptions {
   int first_frame = -1, num_frames = -1;  // -1 = the whole dataset
   int frame_step = 1;                     // recover every frame_step-th frame (all are pre-processed)
   bool use_true_masks = false;  // diagnostics: the dataset's masks instead of background subtraction
+  // Diagnostics: per frame <masks_out>/frame_<F>.png, the pre-processing
+  // overlay (DrawPreprocessingOverlay); empty = none.
+  std::filesystem::path masks_out;
   // With ground truth: the error of the best among the top K after each
   // stage (the reference's Fig. 3.13), for these K.
   std::vector<int> stage_report_k;
