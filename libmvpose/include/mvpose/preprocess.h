@@ -76,12 +76,13 @@ struct BackgroundOptions {
   int median_filter = 3;
   // Morphological closing of each mask after the median, with an
   // elliptic kernel whose diameter is this fraction of the image height
-  // (rounded to an odd number of pixels; 0 = none; 0.026 is 15 px at 580
-  // rows): fills the holes that clothes of the background's colour leave
-  // in a mask. The carving keeps a voxel only where every view's mask
-  // holds it, so holes in one view cut the person into pieces below the
-  // voxel minimum.
-  double closing_fraction = 0.026;
+  // (rounded to an odd number of pixels; 0 = none, the default; 0.026 is
+  // 15 px at 580 rows): fills the holes that clothes of the background's
+  // colour leave in a mask. The carving keeps a voxel only where every
+  // view's mask holds it, so holes in one view cut the person into pieces
+  // below the voxel minimum. docs/preprocessing.md has its measured effect,
+  // and why it is not yet the default.
+  double closing_fraction = 0.0;
 
   bool IsValid(std::string* why = nullptr) const;
 };
