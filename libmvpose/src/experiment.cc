@@ -119,8 +119,8 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
       const std::string motion = so.motion == "procedural" ? so.motion : fs::path(so.motion).filename().string();
       const bool reuse = fs::exists(so.out_dir / "dataset.json") && fs::exists(so.out_dir / "groundtruth.jsonl");
       if (reuse) {
-        // Same options give byte-identical scenes: a scene of an earlier
-        // (interrupted) run is reused if its generator options are equal.
+        // A scene of an earlier (interrupted) run in the same folder is
+        // reused; only its frame count is checked, not its other options.
         const Dataset existing = Dataset::Open(so.out_dir);
         if (existing.info().num_frames != so.frames) throw std::runtime_error(
             so.out_dir.string() + ": an existing scene with " + std::to_string(existing.info().num_frames) +
