@@ -99,23 +99,24 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
   namespace fs = std::filesystem;
   fs::create_directories(options.out_dir);
   TrackingExperimentReport report;
+  report.has_papf = options.papf;
 
   // 1. The scenes.
   std::vector<fs::path> datasets = options.datasets;
   std::vector<std::string> motions(datasets.size(), "given");
   if (datasets.empty()) {
-    const std::vector<fs::path> clips = MocapClips(options.shared_dir);
+    // Even scenes: procedural motion (turns included); odd: motion capture.
+    SceneSeries series;
+    series.frames = options.frames;
+    series.first_seed = options.first_seed;
+    series.cameras = options.cameras;
+    series.clutter = options.clutter;
+    series.threads = options.threads;
+    series.clips = MocapClips(options.shared_dir);
+    series.clip_stride = 11;
+    series.clip_offset = 3;
     for (int i = 0; i < options.scenes; ++i) {
-      SynthOptions so;
-      so.out_dir = options.out_dir / "scenes" / ("scene" + std::to_string(i));
-      so.frames = options.frames;
-      so.seed = options.first_seed + static_cast<std::uint32_t>(i);
-      so.cameras = options.cameras;
-      so.clutter = options.clutter;
-      so.overwrite = true;
-      so.threads = options.threads;
-      // Even scenes: procedural motion (turns included); odd: motion capture.
-      if (!clips.empty() && i % 2 == 1) so.motion = clips[(static_cast<std::size_t>(i) * 11 + 3) % clips.size()].string();
+      const SynthOptions so = series.Scene(i, options.out_dir / "scenes" / ("scene" + std::to_string(i)));
       const std::string motion = so.motion == "procedural" ? so.motion : fs::path(so.motion).filename().string();
       const bool reuse = fs::exists(so.out_dir / "dataset.json") && fs::exists(so.out_dir / "groundtruth.jsonl");
       if (reuse) {
@@ -224,7 +225,6 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
         Fixed(scene.predictions.evaluation.mean_cm) + " cm" +
         (scene.has_papf ? ", PAPF " + Fixed(scene.papf.evaluation.mean_cm) + " cm" : std::string()));
     report.scenes.push_back(std::move(scene));
-    report.has_papf = options.papf;
 
     // The table so far (an interrupted run keeps the finished scenes).
     std::vector<const TrackingExperimentRun*> det, pred, pf;

@@ -1,6 +1,7 @@
 #include "mvpose/pipeline.h"
 
 #include <algorithm>
+#include <functional>
 #include <chrono>
 #include <tuple>
 #include <cmath>
@@ -26,7 +27,14 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-using FieldPtr = std::variant<int*, double*, float*, bool*>;
+// A key whose value is one of a few names (an enum in the options).
+struct ChoicePtr {
+  std::function<std::string()> get;
+  std::function<void(const std::string&)> set;  // the value is one of `names`
+  std::vector<std::string> names;
+};
+
+using FieldPtr = std::variant<int*, double*, float*, bool*, ChoicePtr>;
 struct Field {
   const char* key;
   FieldPtr ptr;
@@ -78,14 +86,23 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"tracker.delay", &c.tracker.delay},
       {"tracker.states_per_frame", &c.tracker.states_per_frame},
       {"tracker.predictions", &c.tracker.predictions},
+      {"tracker.emission", ChoicePtr{[&c] { return c.tracker.emission == TrackerOptions::Emission::kLikelihood
+                                                   ? std::string("likelihood") : std::string("probability"); },
+                                     [&c](const std::string& v) {
+                                       c.tracker.emission = v == "likelihood" ? TrackerOptions::Emission::kLikelihood
+                                                                              : TrackerOptions::Emission::kProbability;
+                                     },
+                                     {"likelihood", "probability"}}},
   };
 }
 
 std::string ValueText(const FieldPtr& p) {
   std::ostringstream s;
   s.precision(10);
-  std::visit([&](auto* v) {
-    if constexpr (std::is_same_v<decltype(v), bool*>) s << (*v ? "true" : "false");
+  std::visit([&](const auto& v) {
+    using T = std::decay_t<decltype(v)>;
+    if constexpr (std::is_same_v<T, ChoicePtr>) s << v.get();
+    else if constexpr (std::is_same_v<T, bool*>) s << (*v ? "true" : "false");
     else s << *v;
   }, p);
   return s.str();
@@ -93,9 +110,16 @@ std::string ValueText(const FieldPtr& p) {
 
 void SetValue(const Field& f, const std::string& text) {
   const std::string where = std::string("configuration key \"") + f.key + "\"";
-  std::visit([&](auto* v) {
-    using T = std::remove_pointer_t<decltype(v)>;
-    if constexpr (std::is_same_v<T, bool>) {
+  std::visit([&](const auto& v) {
+    using T = std::remove_pointer_t<std::decay_t<decltype(v)>>;
+    if constexpr (std::is_same_v<T, ChoicePtr>) {
+      if (std::find(v.names.begin(), v.names.end(), text) == v.names.end()) {
+        std::string list;
+        for (const std::string& n : v.names) list += (list.empty() ? "" : ", ") + n;
+        throw std::invalid_argument(where + ": expected one of " + list + ", got \"" + text + "\"");
+      }
+      v.set(text);
+    } else if constexpr (std::is_same_v<T, bool>) {
       if (text == "true" || text == "1") *v = true;
       else if (text == "false" || text == "0") *v = false;
       else throw std::invalid_argument(where + ": expected true or false, got \"" + text + "\"");
@@ -150,7 +174,10 @@ std::string PipelineConfig::ToJson() const {
   nlohmann::json j = nlohmann::json::object();
   PipelineConfig copy = *this;
   for (const Field& f : Fields(copy)) {
-    std::visit([&](auto* v) { j[f.key] = *v; }, f.ptr);
+    std::visit([&](const auto& v) {
+      if constexpr (std::is_same_v<std::decay_t<decltype(v)>, ChoicePtr>) j[f.key] = v.get();
+      else j[f.key] = *v;
+    }, f.ptr);
   }
   return j.dump(2);
 }
@@ -168,8 +195,9 @@ PipelineConfig PipelineConfig::FromJson(std::string_view text, std::string_view 
     std::string value;
     if (it->is_boolean()) value = it->get<bool>() ? "true" : "false";
     else if (it->is_number()) value = it->dump();
+    else if (it->is_string()) value = it->get<std::string>();
     else
-      throw std::runtime_error(std::string(source) + ": \"" + it.key() + "\" must be a number or a boolean");
+      throw std::runtime_error(std::string(source) + ": \"" + it.key() + "\" must be a number, a boolean or a name");
     try {
       c.Set(it.key(), value);
     } catch (const std::invalid_argument& e) {

@@ -73,18 +73,16 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
       root = temp_dir;
     }
     std::filesystem::create_directories(root);
-    const std::vector<std::filesystem::path> clips = MocapClips(options.shared_dir);
+    SceneSeries series;
+    series.frames = options.frames_per_scene;
+    series.first_seed = options.first_seed;
+    series.cameras = options.cameras;
+    series.clutter = options.clutter;
+    series.threads = options.threads;
+    series.clips = MocapClips(options.shared_dir);
+    series.clip_stride = 7;
     for (int i = 0; i < options.scenes; ++i) {
-      SynthOptions so;
-      so.out_dir = root / ("scene" + std::to_string(i));
-      so.frames = options.frames_per_scene;
-      so.seed = options.first_seed + static_cast<std::uint32_t>(i);
-      so.cameras = options.cameras;
-      so.clutter = options.clutter;
-      so.overwrite = true;
-      so.threads = options.threads;
-      // Alternate procedural motion and motion capture (when present).
-      if (!clips.empty() && i % 2 == 1) so.motion = clips[(static_cast<std::size_t>(i) * 7) % clips.size()].string();
+      const SynthOptions so = series.Scene(i, root / ("scene" + std::to_string(i)));
       say("training scenes", i, options.scenes);
       GenerateScene(so);
       datasets.push_back(so.out_dir);

@@ -114,4 +114,23 @@ SynthSummary GenerateScene(
     const SynthOptions& options,
     const std::function<void(const std::string&, int done, int total)>& progress = {});
 
+// A numbered series of generated scenes (the training scenes of
+// `mvpose tree train`, the held-out scenes of `mvpose experiment`): scene
+// i has seed first_seed + i; even scenes move procedurally, odd scenes
+// play the motion-capture clip (i * clip_stride + clip_offset) mod
+// |clips| when clips are given (procedural otherwise).
+struct SceneSeries {
+  int frames = 100;
+  std::uint32_t first_seed = 1;
+  std::string cameras = "reference";
+  int clutter = 2;
+  int threads = 0;
+  std::vector<std::filesystem::path> clips;  // e.g. MocapClips(shared_dir), sorted
+  int clip_stride = 1;
+  int clip_offset = 0;
+
+  // The options of scene i, written to out_dir (overwrite on).
+  SynthOptions Scene(int i, const std::filesystem::path& out_dir) const;
+};
+
 }  // namespace mvpose

@@ -404,6 +404,23 @@ std::string SynthSummary::ToString() const {
 // ---------------------------------------------------------------------------
 // GenerateScene
 
+SynthOptions SceneSeries::Scene(int i, const std::filesystem::path& out_dir) const {
+  SynthOptions so;
+  so.out_dir = out_dir;
+  so.frames = frames;
+  so.seed = first_seed + static_cast<std::uint32_t>(i);
+  so.cameras = cameras;
+  so.clutter = clutter;
+  so.overwrite = true;
+  so.threads = threads;
+  if (!clips.empty() && i % 2 == 1) {
+    const long long k = static_cast<long long>(i) * clip_stride + clip_offset;
+    const long long n = static_cast<long long>(clips.size());
+    so.motion = clips[static_cast<std::size_t>(((k % n) + n) % n)].string();
+  }
+  return so;
+}
+
 SynthSummary GenerateScene(const SynthOptions& options,
                            const std::function<void(const std::string&, int, int)>& progress) {
   std::string why;
