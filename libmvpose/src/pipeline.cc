@@ -86,6 +86,7 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"tracker.delay", &c.tracker.delay},
       {"tracker.states_per_frame", &c.tracker.states_per_frame},
       {"tracker.predictions", &c.tracker.predictions},
+      {"tracker.heading_weight", &c.tracker.heading_weight},
       {"tracker.emission", ChoicePtr{[&c] { return c.tracker.emission == TrackerOptions::Emission::kLikelihood
                                                    ? std::string("likelihood") : std::string("probability"); },
                                      [&c](const std::string& v) {

@@ -147,6 +147,7 @@ void RenderVerifier::Score(const PersonFrame& frame, std::vector<Hypothesis>* hy
       for (std::size_t c = 0; c < frame.views.size(); ++c)
         cue_sum += cue->LogTerm(frame, static_cast<int>(c), h, outlines[c]);
     ScoreFromViews(frame, scores, &h);
+    h.log_cues = cue_sum;
     h.log_score = h.log_render + cue_sum;
   });
 }

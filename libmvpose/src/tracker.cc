@@ -52,6 +52,7 @@ bool TrackerOptions::IsValid(std::string* why) const {
   if (delay < 0 || delay >= window) return fail("delay must be in 0..window-1");
   if (states_per_frame < 1) return fail("states_per_frame must be >= 1");
   if (predictions < 0) return fail("predictions must be >= 0");
+  if (!std::isfinite(heading_weight) || heading_weight < 0) return fail("heading_weight must be finite and >= 0");
   if (emission != Emission::kLikelihood && emission != Emission::kProbability)
     return fail("emission must be kLikelihood or kProbability");
   std::string p;
@@ -120,14 +121,16 @@ TrackerOutput SequenceTracker::AddFrame(int frame, std::vector<Hypothesis> detec
   std::vector<double> emission(states.size());
   for (std::size_t j = 0; j < states.size(); ++j) {
     Hypothesis& h = states[j];
-    const double e = options_.emission == TrackerOptions::Emission::kLikelihood ? h.log_likelihood : h.log_render;
+    // The render cues (texture, (5.4)) multiply into either emission.
+    const double e =
+        (options_.emission == TrackerOptions::Emission::kLikelihood ? h.log_likelihood : h.log_render) + h.log_cues;
     if (std::isnan(e) || e == std::numeric_limits<double>::infinity())
       throw std::invalid_argument("SequenceTracker::AddFrame: state " + std::to_string(j) + " of frame " +
                                   std::to_string(frame) + " has emission " + std::to_string(e) +
                                   " (" +
                                   (options_.emission == TrackerOptions::Emission::kLikelihood ? "log_likelihood"
                                                                                                : "log_render") +
-                                  "), expected a finite number or -infinity");
+                                  " + log_cues), expected a finite number or -infinity");
     if (LocationsUnset(h)) {
       if (!h.pose.IsFinite())
         throw std::invalid_argument("SequenceTracker::AddFrame: state " + std::to_string(j) + " of frame " +
@@ -157,7 +160,7 @@ TrackerOutput SequenceTracker::AddFrame(int frame, std::vector<Hypothesis> detec
   if (viterbi_.num_frames() > 0) {
     // Unweighted log p(j | i) (T4); the decoder applies lambda (T3').
     const FrameStates& prev = StoredFrame(viterbi_.current_frame());
-    transition = model_.LogTransitionMatrix(prev.locations, locations, 1.0);
+    transition = model_.LogTransitionMatrix(prev.locations, locations, 1.0, options_.heading_weight);
   }
   viterbi_.AddFrame(std::move(emission), std::move(transition));
   FrameStates& slot = frames_[static_cast<std::size_t>(viterbi_.current_frame() % options_.window)];

@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <cmath>
 #include <fstream>
+#include <numbers>
 #include <sstream>
 #include <stdexcept>
 
@@ -38,47 +39,60 @@ double Quantile(const std::vector<double>& sorted, double q) {
   return (1 - f) * sorted[i] + f * sorted[j];
 }
 
+// Normalised histogram (per unit) of `values` on [0, n * width), Gaussian
+// smoothed with `sigma` (same unit; 0 = none), mirrored at 0 and, with
+// mirror_high, at the upper end (both ends of a bounded variable).
+std::vector<double> SmoothedHistogram(const std::vector<double>& values, int n, double width, double sigma,
+                                      bool mirror_high) {
+  std::vector<double> hist(n, 0.0);
+  for (double v : values) {
+    int b = static_cast<int>(std::floor(v / width));
+    if (mirror_high && b == n) b = n - 1;  // the upper end itself
+    if (b >= 0 && b < n) hist[b] += 1.0;
+  }
+  const double total = std::max<double>(1.0, static_cast<double>(values.size()));
+  for (double& h : hist) h /= total * width;
+  if (!(sigma > 0)) return hist;
+  const double sb = sigma / width;  // in bins
+  const int r = static_cast<int>(std::ceil(3 * sb));
+  std::vector<double> w(2 * r + 1);
+  double wsum = 0;
+  for (int k = -r; k <= r; ++k) wsum += (w[k + r] = std::exp(-0.5 * k * k / (sb * sb)));
+  for (double& x : w) x /= wsum;
+  std::vector<double> smooth(n, 0.0);
+  for (int b = 0; b < n; ++b) {
+    for (int k = -r; k <= r; ++k) {
+      int src = b + k;
+      if (src < 0) src = -src - 1;  // mirror about 0
+      if (src >= n) {
+        if (!mirror_high) continue;
+        src = 2 * n - 1 - src;
+        if (src < 0) continue;
+      }
+      smooth[b] += w[k + r] * hist[src];
+    }
+  }
+  return smooth;
+}
+
 // Histogram density (per cm) of `values` on [0, max), Gaussian-smoothed
 // (mirrored at 0, where the magnitudes stop), mixed with the uniform floor.
 // Returns the histogram part before mixing in *raw (what the JSON stores).
 DisplacementDensity MakeDensity(const std::vector<double>& values, const TransitionTrainingOptions& o,
                                 std::vector<double>* raw) {
   const int n = static_cast<int>(std::lround(o.max_cm / o.bin_width_cm));
-  std::vector<double> hist(n, 0.0);
-  for (double v : values) {
-    const int b = static_cast<int>(std::floor(v / o.bin_width_cm));
-    if (b >= 0 && b < n) hist[b] += 1.0;
-  }
-  const double total = std::max<double>(1.0, static_cast<double>(values.size()));
-  for (double& h : hist) h /= total * o.bin_width_cm;
-  std::vector<double> smooth = hist;
-  if (o.smoothing_sigma_cm > 0) {
-    const double sigma = o.smoothing_sigma_cm / o.bin_width_cm;  // in bins
-    const int r = static_cast<int>(std::ceil(3 * sigma));
-    std::vector<double> w(2 * r + 1);
-    double wsum = 0;
-    for (int k = -r; k <= r; ++k) wsum += (w[k + r] = std::exp(-0.5 * k * k / (sigma * sigma)));
-    for (double& x : w) x /= wsum;
-    std::fill(smooth.begin(), smooth.end(), 0.0);
-    for (int b = 0; b < n; ++b) {
-      for (int k = -r; k <= r; ++k) {
-        int src = b + k;
-        if (src < 0) src = -src - 1;  // mirror about 0
-        if (src >= n) continue;
-        smooth[b] += w[k + r] * hist[src];
-      }
-    }
-  }
-  *raw = smooth;
+  *raw = SmoothedHistogram(values, n, o.bin_width_cm, o.smoothing_sigma_cm, /*mirror_high=*/false);
   DisplacementDensity d;
   d.bin_width_cm = o.bin_width_cm;
   d.floor = o.floor_weight / o.max_cm;
   d.samples = static_cast<long long>(values.size());
   d.density.resize(n);
-  for (int b = 0; b < n; ++b) d.density[b] = (1 - o.floor_weight) * smooth[b] + d.floor;
+  for (int b = 0; b < n; ++b) d.density[b] = (1 - o.floor_weight) * (*raw)[b] + d.floor;
   d.UpdateLog();
   return d;
 }
+
+int HeadingBins(double bin_deg) { return std::max(1, static_cast<int>(std::lround(180.0 / bin_deg))); }
 
 double RoundSignificant(double v, int digits) {
   if (v == 0 || !std::isfinite(v)) return v;
@@ -131,6 +145,23 @@ double DisplacementDensity::LogDensity(double d_cm) const {
   return (1 - f) * log_density[i] + f * log_density[i + 1];
 }
 
+void HeadingDensity::UpdateLog() {
+  log_density.resize(density.size());
+  for (std::size_t i = 0; i < density.size(); ++i) log_density[i] = std::log(density[i]);
+}
+
+double HeadingDensity::LogDensity(double alpha) const {
+  assert(log_density.size() == density.size() && !density.empty());
+  const int n = static_cast<int>(log_density.size());
+  if (!std::isfinite(alpha)) return log_density[n / 2];
+  const double x = std::clamp(alpha, 0.0, std::numbers::pi) / bin_width_rad - 0.5;
+  if (x <= 0) return log_density[0];
+  const int i = static_cast<int>(x);
+  if (i >= n - 1) return log_density[n - 1];
+  const double f = x - i;
+  return (1 - f) * log_density[i] + f * log_density[i + 1];
+}
+
 bool TransitionTrainingOptions::IsValid(std::string* why) const {
   auto fail = [why](const std::string& m) {
     if (why) *why = m;
@@ -142,6 +173,18 @@ bool TransitionTrainingOptions::IsValid(std::string* why) const {
   if (max_cm / bin_width_cm > 100000) return fail("too many bins (max_cm / bin_width_cm > 1e5)");
   if (!(smoothing_sigma_cm >= 0)) return fail("smoothing_sigma_cm must be >= 0");
   if (!(floor_weight > 0 && floor_weight < 1)) return fail("floor_weight must be in (0, 1)");
+  if (heading) {
+    for (int i = 0; i < kNumHeadingBins - 1; ++i)
+      if (!(std::isfinite(heading_speed_limits_cm[i]) && heading_speed_limits_cm[i] > 0) ||
+          (i > 0 && !(heading_speed_limits_cm[i] > heading_speed_limits_cm[i - 1])))
+        return fail("heading_speed_limits_cm must be finite, > 0 and increasing");
+    if (!(heading_bin_deg > 0 && heading_bin_deg <= 90)) return fail("heading_bin_deg must be in (0, 90]");
+    if (!(heading_smoothing_deg >= 0 && heading_smoothing_deg <= 90))
+      return fail("heading_smoothing_deg must be in [0, 90]");
+    if (!(heading_floor_weight > 0 && heading_floor_weight < 1)) return fail("heading_floor_weight must be in (0, 1)");
+    if (!(heading_position_noise_cm >= 0 && std::isfinite(heading_position_noise_cm)))
+      return fail("heading_position_noise_cm must be finite and >= 0");
+  }
   return true;
 }
 
@@ -174,17 +217,39 @@ double TransitionModel::LogTransition(const LocationArray& a, const LocationArra
                                         Cm(a[kRightElbow], b[kRightElbow]), Cm(a[kRightWrist], b[kRightWrist]));
 }
 
+double TransitionModel::HeadingAngle(const LocationArray& a, const LocationArray& b, double* speed_cm) {
+  const Eigen::Vector2d d = (b[kTorso] - a[kTorso]).head<2>();
+  const Eigen::Vector2d s = (a[kLeftShoulder] - a[kRightShoulder] + b[kLeftShoulder] - b[kRightShoulder]).head<2>();
+  if (speed_cm) *speed_cm = 100.0 * d.norm();
+  // The front of the body: the shoulder line (left minus right) turned by
+  // -90 degrees about the up axis.
+  const Eigen::Vector2d facing(s.y(), -s.x());
+  const double dn = d.norm(), fn = facing.norm();
+  if (!(dn > 1e-9) || !(fn > 1e-9)) return 0.5 * std::numbers::pi;
+  return std::atan2(std::abs(d.x() * facing.y() - d.y() * facing.x()), d.dot(facing));
+}
+
+double TransitionModel::LogHeading(const LocationArray& a, const LocationArray& b) const {
+  if (!has_heading()) return 0.0;
+  double speed = 0;
+  const double alpha = HeadingAngle(a, b, &speed);
+  int bin = 0;
+  while (bin < kNumHeadingBins - 1 && speed >= heading_limits_cm_[bin]) ++bin;
+  return heading_[bin].LogDensity(alpha);
+}
+
 Eigen::MatrixXf TransitionModel::LogTransitionMatrix(std::span<const LocationArray> prev,
                                                      std::span<const LocationArray> next,
-                                                     double weight) const {
+                                                     double weight, double heading_weight) const {
   if (empty()) throw std::runtime_error("TransitionModel: the model is empty (not trained or loaded)");
   Eigen::MatrixXf m(static_cast<Eigen::Index>(prev.size()), static_cast<Eigen::Index>(next.size()));
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, prev.size(), 16),
                     [&](const tbb::blocked_range<std::size_t>& r) {
                       for (std::size_t i = r.begin(); i < r.end(); ++i)
                         for (std::size_t j = 0; j < next.size(); ++j)
-                          m(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) =
-                              static_cast<float>(weight * LogTransition(prev[i], next[j]));
+                          m(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = static_cast<float>(
+                              weight * (LogTransition(prev[i], next[j]) +
+                                        (heading_weight > 0 ? heading_weight * LogHeading(prev[i], next[j]) : 0.0)));
                     });
   return m;
 }
@@ -211,7 +276,7 @@ std::string TransitionModel::ToJson() const {
   using nlohmann::ordered_json;
   ordered_json j;
   j["format"] = "mvpose.transition_model";
-  j["version"] = 1;
+  j["version"] = 2;
   j["description"] =
       "Transition likelihood of method/tracking.md (T4): densities (per cm) of the 3D displacement "
       "magnitude per frame of the torso centre, shoulders, elbows given the shoulder bin and wrists "
@@ -249,6 +314,31 @@ std::string TransitionModel::ToJson() const {
     dens[kDensityNames[d]]["histogram"] = h;
   }
   j["densities"] = dens;
+  if (has_heading()) {
+    ordered_json hj;
+    hj["description"] =
+        "Walking-direction term: density (per radian) of the angle between the horizontal torso-centre "
+        "displacement and the facing direction (the horizontal normal of the shoulder line), per bin of the "
+        "horizontal torso speed (cm per frame); learned with Gaussian noise of position_noise_cm on each "
+        "frame's torso position. density = (1 - floor_weight) * histogram + floor_weight / pi.";
+    hj["speed_limits_cm"] = {heading_limits_cm_[0], heading_limits_cm_[1], heading_limits_cm_[2]};
+    hj["bin_width_deg"] = options_.heading_bin_deg;
+    hj["smoothing_deg"] = options_.heading_smoothing_deg;
+    hj["floor_weight"] = options_.heading_floor_weight;
+    hj["position_noise_cm"] = options_.heading_position_noise_cm;
+    ordered_json bins = ordered_json::array();
+    const double floor = options_.heading_floor_weight / std::numbers::pi;
+    for (const HeadingDensity& hd : heading_) {
+      ordered_json h = ordered_json::array();
+      for (double v : hd.density) {
+        const double hist = (v - floor) / (1 - options_.heading_floor_weight);
+        h.push_back(hist <= 1e-12 ? 0.0 : RoundSignificant(hist, 3));
+      }
+      bins.push_back({{"samples", hd.samples}, {"histogram", h}});
+    }
+    hj["densities"] = bins;
+    j["heading"] = hj;
+  }
   return CompactNumberArrays(j.dump(1)) + "\n";
 }
 
@@ -271,7 +361,8 @@ TransitionModel TransitionModel::FromJson(std::string_view json_text, std::strin
   };
   if (!j.is_object() || j.value("format", "") != "mvpose.transition_model")
     throw std::runtime_error(src + ": expected \"format\": \"mvpose.transition_model\"");
-  if (j.value("version", 0) != 1) throw std::runtime_error(src + ": unsupported version (expected 1)");
+  const int version = j.contains("version") && j["version"].is_number_integer() ? j["version"].get<int>() : 0;
+  if (version != 1 && version != 2) throw std::runtime_error(src + ": unsupported version (expected 1 or 2)");
   TransitionModel m;
   m.fps_ = number(j, "fps");
   m.options_.fps = m.fps_;
@@ -323,6 +414,44 @@ TransitionModel TransitionModel::FromJson(std::string_view json_text, std::strin
     }
     dd.UpdateLog();
   }
+  m.options_.heading = version >= 2 && j.contains("heading");
+  if (m.options_.heading) {
+    const auto& hj = j["heading"];
+    m.options_.heading_bin_deg = number(hj, "bin_width_deg");
+    m.options_.heading_smoothing_deg = number(hj, "smoothing_deg");
+    m.options_.heading_floor_weight = number(hj, "floor_weight");
+    m.options_.heading_position_noise_cm = number(hj, "position_noise_cm");
+    const auto& lim = need(hj, "speed_limits_cm");
+    if (!lim.is_array() || lim.size() != kNumHeadingBins - 1)
+      throw std::runtime_error(src + ": 'heading.speed_limits_cm' must be an array of 3 numbers");
+    for (int i = 0; i < kNumHeadingBins - 1; ++i) {
+      if (!lim[i].is_number()) throw std::runtime_error(src + ": 'heading.speed_limits_cm' must hold numbers");
+      m.options_.heading_speed_limits_cm[i] = m.heading_limits_cm_[i] = lim[i].get<double>();
+    }
+    if (!m.options_.IsValid(&why)) throw std::runtime_error(src + ": heading: " + why);
+    const auto& bins = need(hj, "densities");
+    if (!bins.is_array() || bins.size() != kNumHeadingBins)
+      throw std::runtime_error(src + ": 'heading.densities' must be an array of " + std::to_string(kNumHeadingBins) +
+                               " densities");
+    const int nh = HeadingBins(m.options_.heading_bin_deg);
+    const double floor = m.options_.heading_floor_weight / std::numbers::pi;
+    for (int b = 0; b < kNumHeadingBins; ++b) {
+      const std::string where = src + ": heading.densities[" + std::to_string(b) + "]";
+      const auto& h = need(bins[b], "histogram");
+      if (!h.is_array() || static_cast<int>(h.size()) != nh)
+        throw std::runtime_error(where + ".histogram must be an array of " + std::to_string(nh) + " numbers");
+      HeadingDensity& hd = m.heading_[b];
+      hd.bin_width_rad = std::numbers::pi / nh;
+      hd.samples = bins[b].value("samples", 0LL);
+      hd.density.assign(nh, floor);
+      for (int k = 0; k < nh; ++k) {
+        if (!h[k].is_number() || !std::isfinite(h[k].get<double>()) || !(h[k].get<double>() >= 0))
+          throw std::runtime_error(where + ".histogram[" + std::to_string(k) + "] must be a finite number >= 0");
+        hd.density[k] += (1 - m.options_.heading_floor_weight) * h[k].get<double>();
+      }
+      hd.UpdateLog();
+    }
+  }
   return m;
 }
 
@@ -337,7 +466,8 @@ TransitionModel TransitionModel::Read(const std::filesystem::path& path) {
 // ---------------------------------------------------------------------------
 // Training
 
-TransitionModelTrainer::TransitionModelTrainer(const TransitionTrainingOptions& options) : options_(options) {
+TransitionModelTrainer::TransitionModelTrainer(const TransitionTrainingOptions& options)
+    : options_(options), noise_rng_(options.heading_noise_seed) {
   std::string why;
   if (!options_.IsValid(&why)) throw std::invalid_argument("TransitionTrainingOptions: " + why);
 }
@@ -356,6 +486,20 @@ void TransitionModelTrainer::AddLocations(std::span<const LocationArray> frames,
       shoulder_.push_back(Cm(a[sh], b[sh]));
       elbow_.push_back(Cm(a[el], b[el]));
       wrist_.push_back(Cm(a[wr], b[wr]));
+    }
+  }
+  if (options_.heading && frames.size() >= 2) {
+    // Each frame's torso position jitters as a recovered pose would.
+    std::normal_distribution<double> noise(0.0, 0.01 * options_.heading_position_noise_cm);
+    std::vector<LocationArray> noisy(frames.begin(), frames.end());
+    for (LocationArray& l : noisy) {
+      l[kTorso].x() += noise(noise_rng_);
+      l[kTorso].y() += noise(noise_rng_);
+    }
+    for (std::size_t f = 1; f < noisy.size(); ++f) {
+      double speed = 0;
+      heading_angle_.push_back(TransitionModel::HeadingAngle(noisy[f - 1], noisy[f], &speed));
+      heading_speed_.push_back(speed);
     }
   }
   provenance_.sources.push_back({name, static_cast<int>(frames.size())});
@@ -408,6 +552,33 @@ TransitionModel TransitionModelTrainer::Build() const {
       m.densities_[d].density[b] = (1 - options_.floor_weight) * h + m.densities_[d].floor;
     }
     m.densities_[d].UpdateLog();
+  }
+  if (options_.heading) {
+    m.heading_limits_cm_ = options_.heading_speed_limits_cm;
+    std::array<std::vector<double>, kNumHeadingBins> by_speed;
+    for (std::size_t k = 0; k < heading_angle_.size(); ++k) {
+      int bin = 0;
+      while (bin < kNumHeadingBins - 1 && heading_speed_[k] >= m.heading_limits_cm_[bin]) ++bin;
+      by_speed[bin].push_back(heading_angle_[k]);
+    }
+    const int n = HeadingBins(options_.heading_bin_deg);
+    const double width = std::numbers::pi / n;
+    const double floor = options_.heading_floor_weight / std::numbers::pi;
+    for (int b = 0; b < kNumHeadingBins; ++b) {
+      const std::vector<double> raw = SmoothedHistogram(by_speed[b], n, width,
+                                                        options_.heading_smoothing_deg * std::numbers::pi / 180.0,
+                                                        /*mirror_high=*/true);
+      HeadingDensity& hd = m.heading_[b];
+      hd.bin_width_rad = width;
+      hd.samples = static_cast<long long>(by_speed[b].size());
+      hd.density.resize(n);
+      // An empty bin is uniform; values rounded as the JSON stores them.
+      for (int k = 0; k < n; ++k) {
+        const double h = by_speed[b].empty() ? RoundSignificant(1.0 / std::numbers::pi, 3) : (raw[k] <= 1e-12 ? 0.0 : RoundSignificant(raw[k], 3));
+        hd.density[k] = (1 - options_.heading_floor_weight) * h + floor;
+      }
+      hd.UpdateLog();
+    }
   }
   return m;
 }

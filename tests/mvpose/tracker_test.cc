@@ -114,10 +114,13 @@ std::uint64_t ArgmaxKey(const std::vector<Hypothesis>& states) {
 struct GhostCosts {
   double in = 0, along = 0, out = 0, truth_to_g1 = 0, truth_to_after = 0;
 };
-GhostCosts Costs(int g0, int g1, double lambda) {
+// The transition is the tracker's: (T4) plus the weighted walking-direction
+// term.
+GhostCosts Costs(int g0, int g1, double lambda, double heading_weight = TrackerOptions{}.heading_weight) {
   const auto& m = tracking::DefaultTransitionModel();
   auto t = [&](const sq::UpperBodyPose& a, const sq::UpperBodyPose& b) {
-    return lambda * m.LogTransition(sq::PoseBody(Shape(), a).locations, sq::PoseBody(Shape(), b).locations);
+    const auto la = sq::PoseBody(Shape(), a).locations, lb = sq::PoseBody(Shape(), b).locations;
+    return lambda * (m.LogTransition(la, lb) + heading_weight * m.LogHeading(la, lb));
   };
   GhostCosts c;
   c.in = t(TruePose(g0 - 1), Ghost(g0));
@@ -410,6 +413,60 @@ TEST(Tracker, DetectionsAreTruncatedPredictionsKeptAndLocationsFilled) {
   EXPECT_EQ(two.AddFrame(0, det, pred).ranked.size(), 7u);
 }
 
+TEST(Tracker, WalkingDirectionSeparatesAStateFromItsTurnedTwin) {
+  // Walking along +x at 5 cm per frame; in every frame the truth and its
+  // twin turned by 180 degrees in place have the same emission, and (T4)
+  // sees the same displacements on both paths.
+  auto pose = [](int f, bool turned) {
+    sq::UpperBodyPose p = TruePose(0);
+    p.set_position(Eigen::Vector3d(0.05 * f, 0, 1.1));
+    if (turned) p[pi::kTorsoPsi] += std::numbers::pi;
+    return p;
+  };
+  const auto& model = tracking::DefaultTransitionModel();
+  ASSERT_TRUE(model.has_heading());
+  const auto walk = [&](double heading_weight) {
+    TrackerOptions options;
+    options.heading_weight = heading_weight;
+    options.predictions = 0;
+    SequenceTracker tracker(Shape(), options);
+    TrackerOutput out;
+    for (int f = 0; f < 12; ++f)
+      out = tracker.AddFrame(f, {MakeState(pose(f, true), -1.0, kGhostKey), MakeState(pose(f, false), -1.0, kTruthKey)});
+    return out;
+  };
+  const TrackerOutput with = walk(1.0);
+  EXPECT_EQ(with.current.key, kTruthKey);
+  ASSERT_GE(with.ranked.size(), 2u);
+  // The twin's best trajectory is at least the all-twin one: 11 transitions
+  // walking backwards, each lambda * (log p(forward) - log p(backward))
+  // worse than the truth's.
+  const auto la = sq::PoseBody(Shape(), pose(0, false)).locations, lb = sq::PoseBody(Shape(), pose(1, false)).locations;
+  const auto ta = sq::PoseBody(Shape(), pose(0, true)).locations, tb = sq::PoseBody(Shape(), pose(1, true)).locations;
+  const double per_frame = model.LogHeading(la, lb) - model.LogHeading(ta, tb);
+  EXPECT_GT(per_frame, 0.5);
+  const double gap = with.ranked[0].log_score - with.ranked[1].log_score;
+  EXPECT_GT(gap, 0.1);
+  EXPECT_LE(gap, 11 * TrackerOptions{}.lambda * per_frame + 1e-3);
+  // Without the term the two are tied: only the heading decided.
+  const TrackerOutput without = walk(0.0);
+  ASSERT_GE(without.ranked.size(), 2u);
+  EXPECT_NEAR(without.ranked[0].log_score, without.ranked[1].log_score, 1e-9);
+}
+
+TEST(Tracker, RenderCuesEnterTheEmission) {
+  std::vector<Hypothesis> s{MakeState(TruePose(0), -1, 1), MakeState(TruePose(0), -1.5, 2)};
+  s[1].log_cues = 1.0;  // e.g. the texture cue
+  for (auto emission : {TrackerOptions::Emission::kLikelihood, TrackerOptions::Emission::kProbability}) {
+    TrackerOptions options;
+    options.emission = emission;
+    SequenceTracker tracker(Shape(), options);
+    const TrackerOutput out = tracker.AddFrame(0, s);
+    EXPECT_EQ(out.current.key, 2u);
+    EXPECT_DOUBLE_EQ(out.current.log_score, -0.5);
+  }
+}
+
 TEST(Tracker, EmissionIsTheLikelihoodOrTheProbability) {
   auto states = [] {
     std::vector<Hypothesis> s{MakeState(TruePose(0), 0, 1), MakeState(TruePose(0), 0, 2)};
@@ -450,6 +507,7 @@ TEST(Tracker, RejectsInvalidOptionsAndInput) {
   invalid([](TrackerOptions& o) { o.delay = o.window; }, "delay");
   invalid([](TrackerOptions& o) { o.states_per_frame = 0; }, "states_per_frame");
   invalid([](TrackerOptions& o) { o.predictions = -1; }, "predictions");
+  invalid([](TrackerOptions& o) { o.heading_weight = -1; }, "heading_weight");
   invalid([](TrackerOptions& o) { o.prediction.kalman.jerk_sigma = -1; }, "jerk_sigma");
   invalid([](TrackerOptions& o) { o.emission = static_cast<TrackerOptions::Emission>(7); }, "emission");
   EXPECT_THROW(SequenceTracker(Shape(), TrackerOptions{}, tracking::TransitionModel{}), std::invalid_argument);

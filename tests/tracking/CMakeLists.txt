@@ -3,7 +3,7 @@ if(TARGET mvpose_tracking)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.cc)
       mvpose_add_test(LAYER tracking NAME ${name}
         SOURCES ${name}_test.cc
-        LINK_LIBS mvpose::tracking Ceres::ceres)
+        LINK_LIBS mvpose::tracking Ceres::ceres nlohmann_json::nlohmann_json)
     endif()
   endforeach()
 endif()

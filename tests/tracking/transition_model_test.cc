@@ -4,10 +4,13 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
+#include <numbers>
 #include <random>
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "mvpose/tracking/bvh.h"
 #include "mvpose/tracking/retarget.h"
@@ -192,6 +195,154 @@ TEST(TransitionModel, SharedMocapRealNextFramesBeatShuffledOnes) {
   ExpectRealBeatsShuffled(m, test, testing::TestSeed());
 }
 
+// A body at `x` (metres, horizontal) facing `heading` (radians from +x):
+// torso and shoulders only, the arms hanging below the shoulders.
+LocationArray Body(const Eigen::Vector2d& x, double heading) {
+  const Eigen::Vector3d c(x.x(), x.y(), 1.1);
+  const Eigen::Vector3d left(-std::sin(heading), std::cos(heading), 0);  // the body's left
+  LocationArray l;
+  l[static_cast<int>(sq::Location::kTorsoCentre)] = c;
+  l[static_cast<int>(sq::Location::kHeadCentre)] = c + Eigen::Vector3d(0, 0, 0.45);
+  const int sh[2] = {static_cast<int>(sq::Location::kLeftShoulder), static_cast<int>(sq::Location::kRightShoulder)};
+  const int el[2] = {static_cast<int>(sq::Location::kLeftElbow), static_cast<int>(sq::Location::kRightElbow)};
+  const int wr[2] = {static_cast<int>(sq::Location::kLeftWrist), static_cast<int>(sq::Location::kRightWrist)};
+  for (int s = 0; s < 2; ++s) {
+    const Eigen::Vector3d side = (s == 0 ? 0.18 : -0.18) * left;
+    l[sh[s]] = c + side + Eigen::Vector3d(0, 0, 0.2);
+    l[el[s]] = c + side - Eigen::Vector3d(0, 0, 0.1);
+    l[wr[s]] = c + side - Eigen::Vector3d(0, 0, 0.35);
+  }
+  return l;
+}
+
+TEST(TransitionModel, HeadingAngleIsZeroWalkingForwardsAndPiBackwards) {
+  for (double heading : {0.0, 1.0, -2.5}) {
+    const Eigen::Vector2d fwd(std::cos(heading), std::sin(heading)), side(-fwd.y(), fwd.x());
+    const LocationArray a = Body(Eigen::Vector2d(0.3, -0.2), heading);
+    double speed = -1;
+    EXPECT_NEAR(TransitionModel::HeadingAngle(a, Body(Eigen::Vector2d(0.3, -0.2) + 0.05 * fwd, heading), &speed), 0,
+                1e-9);
+    EXPECT_NEAR(speed, 5.0, 1e-9);
+    EXPECT_NEAR(TransitionModel::HeadingAngle(a, Body(Eigen::Vector2d(0.3, -0.2) - 0.03 * fwd, heading), &speed),
+                std::numbers::pi, 1e-9);
+    EXPECT_NEAR(speed, 3.0, 1e-9);
+    EXPECT_NEAR(TransitionModel::HeadingAngle(a, Body(Eigen::Vector2d(0.3, -0.2) + 0.02 * side, heading)),
+                std::numbers::pi / 2, 1e-9);
+    // Standing still: no direction.
+    EXPECT_NEAR(TransitionModel::HeadingAngle(a, a, &speed), std::numbers::pi / 2, 1e-12);
+    EXPECT_EQ(speed, 0);
+  }
+}
+
+// Walks at `step` cm per frame in the facing direction, turning slowly,
+// and stands (`stand` frames) in between.
+std::vector<LocationArray> WalkAndStand(std::mt19937& rng, int frames, double step_cm, int stand) {
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<LocationArray> out;
+  Eigen::Vector2d x(0, 0);
+  double heading = 0;
+  for (int f = 0; f < frames; ++f) {
+    const bool standing = (f / stand) % 2 == 1;
+    heading += 0.05 * u(rng);
+    if (!standing) x += 0.01 * step_cm * Eigen::Vector2d(std::cos(heading), std::sin(heading));
+    out.push_back(Body(x, heading));
+  }
+  return out;
+}
+
+TEST(TransitionModel, HeadingDensityLearnsThatPeopleWalkForwards) {
+  std::mt19937 rng(testing::TestSeed(9));
+  const auto frames = WalkAndStand(rng, 2000, 6.0, 50);
+  TransitionModelTrainer trainer;
+  trainer.AddLocations(frames, "walk");
+  const TransitionModel m = trainer.Build();
+  ASSERT_TRUE(m.has_heading());
+  long long samples = 0;
+  for (int b = 0; b < kNumHeadingBins; ++b) {
+    const HeadingDensity& d = m.heading_density(b);
+    samples += d.samples;
+    // A density over [0, pi] (trapezoid over the bin centres, ends held).
+    double integral = 0;
+    for (std::size_t k = 0; k < d.density.size(); ++k) integral += d.density[k] * d.bin_width_rad;
+    EXPECT_NEAR(integral, 1.0, 0.03) << "bin " << b;
+  }
+  EXPECT_EQ(samples, 1999);
+  // Fast: forwards is far more likely than backwards.
+  const HeadingDensity& fast = m.heading_density(kNumHeadingBins - 1);
+  EXPECT_GT(fast.LogDensity(0.0) - fast.LogDensity(std::numbers::pi), std::log(10.0));
+  const LocationArray a = Body(Eigen::Vector2d(0, 0), 0.7);
+  const Eigen::Vector2d step = 0.06 * Eigen::Vector2d(std::cos(0.7), std::sin(0.7));
+  const LocationArray forwards = Body(step, 0.7);
+  // The same displacement with the body turned around: walking backwards.
+  const LocationArray turned_a = Body(Eigen::Vector2d(0, 0), 0.7 + std::numbers::pi);
+  const LocationArray turned_b = Body(step, 0.7 + std::numbers::pi);
+  EXPECT_GT(m.LogHeading(a, forwards), m.LogHeading(turned_a, turned_b) + std::log(10.0));
+  // (T4) cannot tell the two apart.
+  EXPECT_NEAR(m.LogTransition(a, forwards), m.LogTransition(turned_a, turned_b), 1e-9);
+  // The matrix adds the weighted term.
+  const std::vector<LocationArray> prev{a, turned_a}, next{forwards, turned_b};
+  const Eigen::MatrixXf t = m.LogTransitionMatrix(prev, next, 0.28, 0.5);
+  for (int i = 0; i < 2; ++i)
+    for (int j = 0; j < 2; ++j)
+      EXPECT_FLOAT_EQ(t(i, j), static_cast<float>(0.28 * (m.LogTransition(prev[i], next[j]) +
+                                                           0.5 * m.LogHeading(prev[i], next[j]))));
+  // Training is deterministic (seeded noise).
+  TransitionModelTrainer again;
+  again.AddLocations(frames, "walk");
+  EXPECT_EQ(again.Build().ToJson(), m.ToJson());
+  // Without the term.
+  TransitionTrainingOptions off;
+  off.heading = false;
+  TransitionModelTrainer plain(off);
+  plain.AddLocations(frames, "walk");
+  const TransitionModel p = plain.Build();
+  EXPECT_FALSE(p.has_heading());
+  EXPECT_EQ(p.LogHeading(a, forwards), 0.0);
+  EXPECT_EQ(p.ToJson().find("\"heading\""), std::string::npos);
+}
+
+TEST(TransitionModel, HeadingSurvivesJsonAndVersionOneFilesLoadWithoutIt) {
+  std::mt19937 rng(testing::TestSeed(10));
+  const auto frames = WalkAndStand(rng, 600, 5.0, 40);
+  TransitionModelTrainer trainer;
+  trainer.AddLocations(frames, "walk");
+  const TransitionModel m = trainer.Build();
+  const std::string json = m.ToJson();
+  const TransitionModel r = TransitionModel::FromJson(json, "m.json");
+  ASSERT_TRUE(r.has_heading());
+  EXPECT_EQ(r.ToJson(), json);
+  EXPECT_EQ(r.heading_speed_limits_cm(), m.heading_speed_limits_cm());
+  for (int f = 1; f < 300; ++f) EXPECT_NEAR(r.LogHeading(frames[f - 1], frames[f]), m.LogHeading(frames[f - 1], frames[f]), 1e-12);
+
+  nlohmann::json j = nlohmann::json::parse(json);
+  j.erase("heading");
+  j["version"] = 1;
+  const TransitionModel v1 = TransitionModel::FromJson(j.dump(), "old.json");
+  EXPECT_FALSE(v1.has_heading());
+  EXPECT_NEAR(v1.LogTransition(frames[0], frames[1]), m.LogTransition(frames[0], frames[1]), 1e-12);
+
+  // A damaged heading object names the file and the field.
+  auto message = [&](const std::function<void(nlohmann::json&)>& damage) {
+    nlohmann::json d = nlohmann::json::parse(json);
+    damage(d);
+    try {
+      TransitionModel::FromJson(d.dump(), "bad.json");
+    } catch (const std::runtime_error& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  const std::string short_hist = message([](nlohmann::json& d) { d["heading"]["densities"][2]["histogram"].erase(0); });
+  EXPECT_NE(short_hist.find("bad.json"), std::string::npos) << short_hist;
+  EXPECT_NE(short_hist.find("heading.densities[2]"), std::string::npos) << short_hist;
+  EXPECT_NE(message([](nlohmann::json& d) { d["heading"]["densities"][0]["histogram"][3] = -1; }).find("heading"),
+            std::string::npos);
+  EXPECT_NE(message([](nlohmann::json& d) { d["heading"]["speed_limits_cm"] = {3, 2, 1}; }).find("speed_limits"),
+            std::string::npos);
+  EXPECT_NE(message([](nlohmann::json& d) { d["heading"].erase("densities"); }).find("densities"), std::string::npos);
+  EXPECT_NE(message([](nlohmann::json& d) { d["version"] = 3; }).find("version"), std::string::npos);
+}
+
 TEST(TransitionModel, DefaultModelIsEmbeddedWithItsProvenance) {
   const TransitionModel& m = DefaultTransitionModel();
   EXPECT_FALSE(m.empty());
@@ -207,6 +358,11 @@ TEST(TransitionModel, DefaultModelIsEmbeddedWithItsProvenance) {
   for (int l = 0; l < sq::kNumLocations; ++l) a[l] = b[l] = Eigen::Vector3d(0, 0, 1 + 0.1 * l);
   for (auto& p : b) p += Eigen::Vector3d(0.1, 0, 0);
   EXPECT_GT(m.LogTransition(a, a), m.LogTransition(a, b) + 5);
+  // The walking-direction term: at a walking pace forwards beats backwards.
+  ASSERT_TRUE(m.has_heading());
+  const LocationArray s0 = Body(Eigen::Vector2d(0, 0), 0), s1 = Body(Eigen::Vector2d(0.06, 0), 0);
+  const LocationArray t0 = Body(Eigen::Vector2d(0, 0), std::numbers::pi), t1 = Body(Eigen::Vector2d(0.06, 0), std::numbers::pi);
+  EXPECT_GT(m.LogHeading(s0, s1), m.LogHeading(t0, t1) + 1.0);
 }
 
 TEST(TransitionModel, DefaultModelOnSharedMocap) {

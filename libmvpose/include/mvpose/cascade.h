@@ -60,6 +60,7 @@ struct Hypothesis {
   double log_exemplar = 0;     // (M1)
   double log_render = 0;       // (M4): log p((pi,x)+ | O)
   double log_likelihood = 0;   // (M5): log p(O | (pi,x)+), the HMM emission
+  double log_cues = 0;         // the RenderCue terms (e.g. texture), part of log_score and of the emission
   std::vector<float> render_scores;  // O_c per view (rendering stage)
   bool optimised = false;
   int trajectory_rank = -1;  // tracking: rank (0 = best) of the trajectory the state was read from

@@ -14,8 +14,11 @@
 //
 // Scores (T3'): J = sum_t e(s_t) + lambda * sum_t log p(s_t | s_{t-1}) with
 // the emission e = log_likelihood (M5) by default or log_render (M4)
-// (tracking.md open point 1) and the transition from the TransitionModel
-// (T4) on the states' 8 locations. The start state has a uniform prior.
+// (tracking.md open point 1), plus log_cues (the rendering verifier's
+// extra cues, e.g. texture: the combined score of method/adapt.md), and
+// the transition from the TransitionModel (T4) on the states' 8 locations,
+// with its walking-direction term weighted by heading_weight. The start
+// state has a uniform prior.
 //
 // Decoding (tracking.md open point 5): the List Viterbi runs incrementally
 // from the first frame; back-pointers, and the states they point to, are
@@ -54,6 +57,10 @@ struct TrackerOptions {
   int states_per_frame = 800;  // K_PosVerRdr detections entering the trellis (best first)
   int predictions = 400;       // N_pred = K_PosVerRdr / 2 for the next frame (0 = no predictions)
   std::uint32_t seed = 1;
+  // Weight of the motion model's walking-direction term (transition_model.h)
+  // inside the transition; 0 = (T4) alone, as in the method. Ignored for a
+  // model without the term.
+  double heading_weight = 1.0;
   // (M5) default, or (M4): tracking.md open point 1.
   enum class Emission { kLikelihood, kProbability } emission = Emission::kLikelihood;
   // Kalman noise, sampling and inverse kinematics of the predictions

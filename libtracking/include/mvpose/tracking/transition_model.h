@@ -14,11 +14,24 @@
 // never diverges. Learned from motion capture retargeted to the generic
 // model (retarget.h) or from any MotionSequence; saved as a small JSON file
 // with its provenance.
+//
+// An optional walking-direction term extends (T4) (see docs/tracking.md):
+// people mostly move the way their chest faces. alpha in [0, pi] is the
+// angle between the horizontal displacement of the torso centre over the
+// frame pair and the facing direction (the horizontal normal of the
+// shoulder line, summed over both states, pointing to the front of the
+// body); its density is learned per bin of the horizontal torso speed
+// from the same motion, with Gaussian noise on every frame's torso
+// position (the frame-to-frame jitter of recovered poses), so that slow,
+// noisy displacements carry little weight. It separates a state from its
+// front/back-turned twin, which (T4) and silhouettes cannot tell apart.
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <random>
 #include <span>
 #include <string>
 #include <string_view>
@@ -51,6 +64,20 @@ struct DisplacementDensity {
   double LogDensity(double d_cm) const;
 };
 
+// A density over the walking-direction angle alpha in [0, pi] (radians):
+// a histogram of `density.size()` bins of width `bin_width_rad` (values
+// per radian, > 0, floor included), linear between bin centres.
+struct HeadingDensity {
+  double bin_width_rad = 0;
+  std::vector<double> density;
+  long long samples = 0;
+  std::vector<double> log_density;
+  void UpdateLog();
+  double LogDensity(double alpha) const;
+};
+
+inline constexpr int kNumHeadingBins = 4;
+
 struct TransitionTrainingOptions {
   double fps = 20.0;            // frame rate of the displacements (Hz)
   double bin_width_cm = 0.25;   // histogram bin width
@@ -59,6 +86,20 @@ struct TransitionTrainingOptions {
   // The density is (1 - floor_weight) * histogram + floor_weight * uniform
   // on [0, max_cm); beyond max_cm it is floor_weight / max_cm.
   double floor_weight = 1e-3;
+
+  // The walking-direction term (learned unless heading = false): bins of
+  // the horizontal torso speed (upper limits of the first three, cm per
+  // frame, increasing), angle histogram bin width and Gaussian smoothing
+  // (degrees), the weight of the uniform floor (people also side-step and
+  // back up), and the noise added to each frame's torso position (cm per
+  // horizontal axis, seeded: training is deterministic).
+  bool heading = true;
+  std::array<double, kNumHeadingBins - 1> heading_speed_limits_cm = {1.0, 2.5, 4.0};
+  double heading_bin_deg = 5.0;
+  double heading_smoothing_deg = 5.0;
+  double heading_floor_weight = 0.05;
+  double heading_position_noise_cm = 2.0;
+  std::uint32_t heading_noise_seed = 1;
 
   bool IsValid(std::string* why = nullptr) const;
 };
@@ -110,10 +151,28 @@ class TransitionModel {
   // weight * LogTransition(prev[i], next[j]) for every pair: |prev| x |next|
   // (the λ-weighted table of the List Viterbi, list_viterbi.h). Parallel
   // over rows (TBB).
+  // With heading_weight > 0 each entry is
+  // weight * (LogTransition + heading_weight * LogHeading).
   Eigen::MatrixXf LogTransitionMatrix(std::span<const LocationArray> prev,
-                                      std::span<const LocationArray> next, double weight = 1.0) const;
+                                      std::span<const LocationArray> next, double weight = 1.0,
+                                      double heading_weight = 0.0) const;
 
-  // JSON form ("format": "mvpose.transition_model", "version": 1). FromJson
+  // The walking-direction term (see the top of this file).
+  bool has_heading() const { return !heading_[0].density.empty(); }
+  // log p(alpha | speed bin) of the frame pair (per radian); 0 without a
+  // heading model.
+  double LogHeading(const LocationArray& locations_prev, const LocationArray& locations_next) const;
+  // alpha (radians, in [0, pi]) and the horizontal torso speed (cm per
+  // frame) of a frame pair. A pair without displacement or without a
+  // shoulder line gives alpha = pi / 2.
+  static double HeadingAngle(const LocationArray& locations_prev, const LocationArray& locations_next,
+                             double* speed_cm = nullptr);
+  const std::array<double, kNumHeadingBins - 1>& heading_speed_limits_cm() const { return heading_limits_cm_; }
+  const HeadingDensity& heading_density(int bin) const { return heading_.at(bin); }
+
+  // JSON form ("format": "mvpose.transition_model", "version": 2, which
+  // adds the optional "heading" object; version 1 files load without the
+  // heading term). FromJson
   // throws std::runtime_error naming `source` and the key for a malformed
   // or inconsistent file.
   std::string ToJson() const;
@@ -126,6 +185,8 @@ class TransitionModel {
   std::array<double, kNumConditionBins - 1> shoulder_limits_cm_{};
   std::array<double, kNumConditionBins - 1> elbow_limits_cm_{};
   std::array<DisplacementDensity, kNumDensities> densities_;
+  std::array<double, kNumHeadingBins - 1> heading_limits_cm_{};
+  std::array<HeadingDensity, kNumHeadingBins> heading_;
   TransitionProvenance provenance_;
   TransitionTrainingOptions options_;
 };
@@ -149,6 +210,8 @@ class TransitionModelTrainer {
   std::string method_ = "MotionSequence locations";
   std::vector<double> torso_;
   std::vector<double> shoulder_, elbow_, wrist_;  // both sides, paired by index
+  std::vector<double> heading_angle_, heading_speed_;  // with position noise
+  std::mt19937 noise_rng_;  // the torso-position noise, seeded by heading_noise_seed
   TransitionProvenance provenance_;
 };
 
