@@ -85,6 +85,8 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
     std::vector<std::string> data;
     std::string shape;
     bool true_masks = false;
+    int render_targets = TreeTrainingOptions{}.render_target_per_frame;
+    bool render_optimised = TreeTrainingOptions{}.render_optimised;
   };
   auto t = std::make_shared<TrainArgs>();
   CLI::App* train = cmd->add_subcommand(
@@ -93,6 +95,13 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
   train->add_option("--data", t->data, "Dataset folders with groundtruth.jsonl")->required()->check(CLI::ExistingDirectory);
   train->add_option("--shape", t->shape, "Body shape the tree was built for (default: generic)")->check(CLI::ExistingFile);
   train->add_flag("--true-masks", t->true_masks, "Use the datasets' foreground masks instead of background subtraction");
+  train->add_option("--render-targets", t->render_targets,
+                    "Rendering classes: correct cascade hypotheses per frame used as targets besides the truth")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  train->add_flag("--render-optimised", t->render_optimised,
+                  "Rendering classes: also score every target and non-target after local optimisation, labelled "
+                  "again by its distance to the truth (docs/local-optimisation.md)");
 
   *run = [cmd, build, info, train, b, info_path, t]() {
     if (build->parsed()) {
@@ -152,6 +161,8 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
       TreeTrainingOptions to;
       for (const auto& d : t->data) to.datasets.emplace_back(d);
       to.use_true_masks = t->true_masks;
+      to.render_target_per_frame = t->render_targets;
+      to.render_optimised = t->render_optimised;
       Train(&model, t->file, to);
       return 0;
     }

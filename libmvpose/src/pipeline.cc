@@ -76,6 +76,7 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"verify_exemplar.max_torso_height", &e.max_torso_height},
       {"verify_exemplar.blob_radius", &e.blob_radius},
       {"verify_render.max_keep", &c.render_verifier.max_keep},
+      {"verify_render.monotone_likelihood", &c.render_verifier.monotone_likelihood},
       {"optimise.enabled", &c.optimise},
       {"optimise.top", &c.optimise_top},
       {"optimise.iterations", &c.optimise_iterations},
@@ -405,11 +406,10 @@ std::vector<Hypothesis> Recogniser::RecognisePerson(const PersonFrame& frame, St
     const int k = std::min<int>(config_.optimise_top, static_cast<int>(hyps.size()));
     std::vector<sq::UpperBodyPose> poses;
     for (int i = 0; i < k; ++i) poses.push_back(hyps[i].pose);
-    const std::vector<adapt::DistanceMap> maps = DistanceMaps(frame);
-    const auto results = optimiser_->optimizer->OptimizeMany(poses, maps);
+    poses = OptimisePoses(frame, poses);
     std::vector<Hypothesis> optimised(hyps.begin(), hyps.begin() + k);
     for (int i = 0; i < k; ++i) {
-      optimised[i].pose = results[i].pose;
+      optimised[i].pose = poses[i];
       optimised[i].optimised = true;
       FillLocations(*frame.shape, &optimised[i]);
     }
@@ -434,6 +434,16 @@ std::vector<Hypothesis> Recogniser::VerifyPoses(const PersonFrame& frame,
   }
   if (!hyps.empty()) render_->Verify(frame, &hyps);
   return hyps;
+}
+
+std::vector<sq::UpperBodyPose> Recogniser::OptimisePoses(const PersonFrame& frame,
+                                                         const std::vector<sq::UpperBodyPose>& poses) const {
+  if (!optimiser_->optimizer || poses.empty()) return poses;
+  const auto results = optimiser_->optimizer->OptimizeMany(poses, DistanceMaps(frame));
+  std::vector<sq::UpperBodyPose> out;
+  out.reserve(results.size());
+  for (const auto& r : results) out.push_back(r.pose);
+  return out;
 }
 
 void Recogniser::SetGenerator(std::unique_ptr<HypothesisGenerator> generator) {

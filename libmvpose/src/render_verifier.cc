@@ -12,6 +12,10 @@
 namespace mvpose {
 namespace {
 
+// The score at which a class density peaks.
+double Mode(const exemplar::Density& d) {
+  return d.family == exemplar::DensityFamily::kLogNormal ? std::exp(d.mu - d.sigma * d.sigma) : d.mu;
+}
 
 }  // namespace
 
@@ -66,18 +70,20 @@ RenderVerifier::RenderVerifier(RenderVerifierOptions options, const sq::BodyShap
 
 RenderVerifier::~RenderVerifier() = default;
 
-void RenderVerifier::ScoreFromViews(const PersonFrame& frame, const std::vector<float>& scores, Hypothesis* hyp) {
+void RenderVerifier::ScoreFromViews(const PersonFrame& frame, const std::vector<float>& scores, Hypothesis* hyp,
+                                    bool monotone_likelihood) {
   const exemplar::DensitySet* set = frame.render_likelihoods;
   const exemplar::Density* target = set ? set->Find(kTargetDensity) : nullptr;
   double log_post = 0, log_lik = 0;
   if (target && frame.render_ratio && !frame.render_ratio->empty()) {
     const double log_prior_odds = std::log1p(-frame.render_prior_target) - std::log(frame.render_prior_target);
+    const double lowest = monotone_likelihood ? Mode(*target) : 0.0;
     for (float s : scores) {
       const double o = std::max(1e-3, static_cast<double>(s));
       // (M3): p(+|O) = 1 / (1 + p(-)/p(+) * p(O|-)/p(O|+)), multiplied over views (M4).
       const double a = log_prior_odds - (*frame.render_ratio)(o);
       log_post -= a > 30 ? a : std::log1p(std::exp(a));
-      log_lik += target->LogPdf(o);  // (M5)
+      log_lik += target->LogPdf(std::max(o, lowest));  // (M5)
     }
   } else {
     // Untrained: a monotone stand-in (the negated sum of scores), documented.
@@ -146,7 +152,7 @@ void RenderVerifier::Score(const PersonFrame& frame, std::vector<Hypothesis>* hy
     for (const auto& cue : cues_)
       for (std::size_t c = 0; c < frame.views.size(); ++c)
         cue_sum += cue->LogTerm(frame, static_cast<int>(c), h, outlines[c]);
-    ScoreFromViews(frame, scores, &h);
+    ScoreFromViews(frame, scores, &h, options_.monotone_likelihood);
     h.log_cues = cue_sum;
     h.log_score = h.log_render + cue_sum;
   });

@@ -34,6 +34,7 @@ bool TreeTrainingOptions::IsValid(std::string* why) const {
   if (frames_per_scene < 2) return fail("frames_per_scene must be >= 2");
   if (frame_step < 1) return fail("frame_step must be >= 1");
   if (render_nontarget_per_frame < 1) return fail("render_nontarget_per_frame must be >= 1");
+  if (render_target_per_frame < 0) return fail("render_target_per_frame must be >= 0");
   if (!(correct_distance > 0)) return fail("correct_distance must be > 0");
   std::string sub;
   if (!likelihood.IsValid(&sub)) return fail("likelihood: " + sub);
@@ -45,7 +46,9 @@ std::string TreeTrainingReport::ToString() const {
   s << "training data: " << frames << " frames, " << views << " views from " << sources.size() << " scene(s)\n";
   s << exemplar.ToString() << "\n";
   s << "rendering verification: " << render_target << " target / " << render_nontarget
-    << " non-target scores, p(+) = " << render_prior_target << "\n";
+    << " non-target scores (after local optimisation: " << render_optimised_targets << " / "
+    << render_optimised_nontargets << "), p(+) = " << render_prior_target << "; mean O of the true poses "
+    << render_truth_mean << ", of optimised targets " << render_optimised_target_mean << "\n";
   if (texture.fitted) s << texture.ToString() << "\n";
   else s << "texture classes: not learned (too few samples)\n";
   s << "training time " << seconds << " s";
@@ -154,6 +157,8 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
   // 4. Rendering-verification classes: O_c of the true pose (+) and of
   // cascade hypotheses further than correct_distance from it (-).
   std::vector<double> target, nontarget;
+  double truth_sum = 0, optimised_target_sum = 0;
+  std::int64_t truth_n = 0;
   std::int64_t hyps_total = 0, hyps_correct = 0;
   std::mt19937 rng(options.likelihood.seed + 5u);
   GeneratorOptions gen_options = options.config.generator;
@@ -167,7 +172,11 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
     pf.match_likelihoods = model->match ? &*model->match : nullptr;
     pf.selection_likelihoods = model->selection ? &*model->selection : nullptr;
     const sq::UpperBodyPose gt_pose(frame_truth[i]->full_pose.vector().head<sq::kUpperBodyPoseDim>());
-    for (float o : render.Scores(pf, gt_pose)) target.push_back(o);
+    for (float o : render.Scores(pf, gt_pose)) {
+      target.push_back(o);
+      truth_sum += o;
+      ++truth_n;
+    }
     std::vector<Hypothesis> hyps = generator.Generate(pf);
     exemplar_verifier.Verify(pf, &hyps);
     TextureTrainingFrame tf;
@@ -176,19 +185,50 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
     for (const Hypothesis& h : hyps) tf.hypotheses.push_back(h.pose);
     texture_sequences[frame_dataset[i]].push_back(std::move(tf));
     const sq::PosedBody gt_body = sq::PoseBody(model->shape, gt_pose);
-    std::vector<const Hypothesis*> wrong;
+    auto distance = [&](const std::array<Eigen::Vector3d, sq::kNumLocations>& locations) {
+      double sum = 0;
+      for (int l = 0; l < sq::kNumLocations; ++l) sum += (locations[l] - gt_body.locations[l]).norm();
+      return sum / sq::kNumLocations;
+    };
+    std::vector<const Hypothesis*> correct, wrong;
     for (const Hypothesis& h : hyps) {
       ++hyps_total;
-      double sum = 0;
-      for (int l = 0; l < sq::kNumLocations; ++l) sum += (h.locations[l] - gt_body.locations[l]).norm();
-      if (sum / sq::kNumLocations < options.correct_distance) ++hyps_correct;
-      else wrong.push_back(&h);
+      if (distance(h.locations) < options.correct_distance) {
+        ++hyps_correct;
+        correct.push_back(&h);
+      } else {
+        wrong.push_back(&h);
+      }
     }
+    // The best-ranked correct ones (the cascade keeps its order), random wrong ones.
+    if (static_cast<int>(correct.size()) > options.render_target_per_frame)
+      correct.resize(static_cast<std::size_t>(options.render_target_per_frame));
     std::shuffle(wrong.begin(), wrong.end(), rng);
     if (static_cast<int>(wrong.size()) > options.render_nontarget_per_frame)
       wrong.resize(static_cast<std::size_t>(options.render_nontarget_per_frame));
+    for (const Hypothesis* h : correct)
+      for (float o : render.Scores(pf, h->pose)) target.push_back(o);
     for (const Hypothesis* h : wrong)
       for (float o : render.Scores(pf, h->pose)) nontarget.push_back(o);
+    if (options.render_optimised) {
+      std::vector<sq::UpperBodyPose> poses{gt_pose};
+      for (const Hypothesis* h : correct) poses.push_back(h->pose);
+      for (const Hypothesis* h : wrong) poses.push_back(h->pose);
+      const Recogniser& rec = *recognisers[frame_dataset[i]];
+      for (const sq::UpperBodyPose& p : rec.OptimisePoses(pf, poses)) {
+        const bool is_target = distance(sq::PoseBody(model->shape, p).locations) < options.correct_distance;
+        for (float o : render.Scores(pf, p)) {
+          if (is_target) {
+            target.push_back(o);
+            optimised_target_sum += o;
+            ++rep.render_optimised_targets;
+          } else {
+            nontarget.push_back(o);
+            ++rep.render_optimised_nontargets;
+          }
+        }
+      }
+    }
     say("verification classes", static_cast<int>(i) + 1, static_cast<int>(frames.size()));
   }
   if (target.size() >= 10 && nontarget.size() >= 10) {
@@ -205,6 +245,9 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
   rep.texture = TrainTextureClasses(model->shape, texture_sequences, TextureClassOptions{}, &set);
   say("texture classes", 1, 1);
   rep.render_target = static_cast<std::int64_t>(target.size());
+  if (truth_n > 0) rep.render_truth_mean = truth_sum / static_cast<double>(truth_n);
+  if (rep.render_optimised_targets > 0)
+    rep.render_optimised_target_mean = optimised_target_sum / static_cast<double>(rep.render_optimised_targets);
   rep.render_nontarget = static_cast<std::int64_t>(nontarget.size());
   std::ostringstream src;
   for (std::size_t d = 0; d < rep.sources.size(); ++d) src << (d ? ";" : "") << rep.sources[d];

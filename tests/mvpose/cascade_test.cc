@@ -21,6 +21,7 @@
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
+#include "mvpose/training.h"
 
 namespace mvpose {
 namespace {
@@ -163,6 +164,72 @@ PipelineConfig FastConfig() {
   c.Set("tracker.trajectories", "50");
   c.Set("tracker.delay", "2");
   return c;
+}
+
+TEST(Cascade, MonotoneLikelihoodNeverPenalisesABetterFit) {
+  exemplar::DensitySet set;
+  exemplar::Density target, nontarget;
+  target.family = nontarget.family = exemplar::DensityFamily::kLogNormal;
+  target.mu = std::log(7.0);
+  target.sigma = 0.16;
+  nontarget.mu = std::log(10.0);
+  nontarget.sigma = 0.25;
+  set.Set(RenderVerifier::kTargetDensity, target);
+  set.Set(RenderVerifier::kNonTargetDensity, nontarget);
+  const exemplar::MonotoneLogRatio ratio(target, nontarget);
+  PersonFrame frame;
+  frame.render_likelihoods = &set;
+  frame.render_ratio = &ratio;
+  frame.render_prior_target = 0.01;
+  auto lik = [&](const std::vector<float>& o, bool monotone) {
+    Hypothesis h;
+    RenderVerifier::ScoreFromViews(frame, o, &h, monotone);
+    return h.log_likelihood;
+  };
+  const std::vector<float> better{4, 5, 6}, typical{7, 7, 7}, worse{8, 9, 10};
+  // As learned, (M5) prefers the typical score to the better fit.
+  EXPECT_LT(lik(better, false), lik(typical, false) - 5);
+  // Held at the mode: the better fit is as likely as the mode, the worse less.
+  const double mode = std::exp(target.mu - target.sigma * target.sigma);
+  EXPECT_NEAR(lik(better, true), 3 * target.LogPdf(mode), 1e-9);
+  EXPECT_GE(lik(better, true), lik(typical, true));
+  EXPECT_GT(lik(typical, true), lik(worse, true));
+  EXPECT_DOUBLE_EQ(lik(worse, true), lik(worse, false));
+}
+
+TEST(Training, RenderingClassesAlsoLearnFromLocallyOptimisedPoses) {
+  const Fixture& fx = Clean();
+  RecognitionModel model = RecognitionModel::FromTree(fx.model->tree, fx.shape);
+  TreeTrainingOptions options;
+  options.datasets = {fx.dataset->dir()};
+  options.use_true_masks = true;
+  options.frame_step = 1;
+  options.render_nontarget_per_frame = 10;
+  options.render_target_per_frame = 5;
+  options.render_optimised = true;
+  options.config.optimise_iterations = 40;
+  TreeTrainingReport report;
+  TrainRecognitionModel(&model, options, &report);
+  ASSERT_EQ(report.frames, 4);
+  EXPECT_TRUE(model.has_render_classes);
+  // The optimised truth stays correct on this clean scene, in every frame
+  // and view; wrong hypotheses mostly stay wrong.
+  EXPECT_GE(report.render_optimised_targets, 4 * 3);
+  EXPECT_GT(report.render_optimised_nontargets, 0);
+  // At most 10 wrong hypotheses per frame, each scored in 3 views, before
+  // and after optimisation.
+  EXPECT_LE(report.render_nontarget - report.render_optimised_nontargets, 4 * 10 * 3);
+  EXPECT_LE(report.render_optimised_targets + report.render_optimised_nontargets, 4 * (1 + 5 + 10) * 3);
+  // Targets fit better than non-targets.
+  EXPECT_GT(report.render_truth_mean, 0);
+  EXPECT_GT(report.render_optimised_target_mean, 0);
+  auto median = [](const exemplar::Density& d) {
+    return d.family == exemplar::DensityFamily::kLogNormal ? std::exp(d.mu) : d.mu;
+  };
+  EXPECT_LT(median(model.likelihoods.Get(RenderVerifier::kTargetDensity)),
+            median(model.likelihoods.Get(RenderVerifier::kNonTargetDensity)));
+  const std::string text = report.ToString();
+  EXPECT_NE(text.find("after local optimisation"), std::string::npos) << text;
 }
 
 TEST(Cascade, SingleFrameRunFindsTheTruthAmongTheBestTen) {

@@ -168,6 +168,11 @@ class RenderCue {
 
 struct RenderVerifierOptions {
   int max_keep = 800;  // K_PosVerRdr (no NMS)
+  // (M5) with the learned target density held at its maximum for scores
+  // below its mode, so that a better fit than the typical training target
+  // is never less likely (docs/local-optimisation.md); false = the density
+  // as learned.
+  bool monotone_likelihood = false;
   float crop_pixels = 10.f;
   double mesh_spacing = 0.01;
 };
@@ -188,8 +193,10 @@ class RenderVerifier : public Verifier {
   // perspective silhouette outline); also the outlines if asked.
   std::vector<float> Scores(const PersonFrame& frame, const sq::UpperBodyPose& pose,
                             std::vector<std::vector<exemplar::EdgePoint>>* outlines = nullptr) const;
-  // Fills log_render (M4) and log_likelihood (M5) from scores.
-  static void ScoreFromViews(const PersonFrame& frame, const std::vector<float>& scores, Hypothesis* hyp);
+  // Fills log_render (M4) and log_likelihood (M5) from scores (with
+  // monotone_likelihood: the target density held at its mode below it).
+  static void ScoreFromViews(const PersonFrame& frame, const std::vector<float>& scores, Hypothesis* hyp,
+                             bool monotone_likelihood = false);
   // Names of the verification classes in a DensitySet, and the provenance
   // key of the prior p(+).
   static constexpr const char* kTargetDensity = "render.target";

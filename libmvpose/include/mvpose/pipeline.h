@@ -153,6 +153,11 @@ class Recogniser {
   // Given poses (e.g. the tracker's predictions) scored by the rendering
   // stage like detections: source_view -1, locations filled, ranked.
   std::vector<Hypothesis> VerifyPoses(const PersonFrame& frame, const std::vector<sq::UpperBodyPose>& poses) const;
+  // The local pose optimisation of the cascade (optimise.*) on given poses,
+  // in order (in parallel); the poses unchanged when optimise.enabled is
+  // false.
+  std::vector<sq::UpperBodyPose> OptimisePoses(const PersonFrame& frame,
+                                               const std::vector<sq::UpperBodyPose>& poses) const;
 
   // Replace a stage (docs/extending.md). Null restores the built-in one.
   void SetGenerator(std::unique_ptr<HypothesisGenerator> generator);

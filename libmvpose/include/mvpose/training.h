@@ -33,7 +33,19 @@ struct TreeTrainingOptions {
   bool use_true_masks = false;      // the dataset's masks instead of background subtraction
   PipelineConfig config;
   exemplar::LikelihoodTrainingOptions likelihood;
+  // Rendering-verification classes: per frame the truth and up to
+  // render_target_per_frame correct cascade hypotheses are targets, up to
+  // render_nontarget_per_frame wrong ones non-targets. With render_optimised
+  // all of them are also locally optimised, as the cascade does before its
+  // final ranking, and labelled again by their distance to the truth after
+  // it. Both are off by default: on two held-out scenes (tiny tree, 20
+  // frames each) 5 correct targets per frame with optimisation lowered the
+  // rank-1 front/back confusion (70 -> 45 % and 32 -> 21 %) but raised the
+  // best-of-10 error after all stages (4.2 -> 8.7 cm, 9.6 -> 13.9 cm);
+  // docs/local-optimisation.md.
+  int render_target_per_frame = 0;
   int render_nontarget_per_frame = 60;
+  bool render_optimised = false;
   double correct_distance = 0.10;   // d_x below which a hypothesis counts as correct
   int threads = 0;
 
@@ -47,6 +59,10 @@ struct TreeTrainingReport {
   exemplar::LikelihoodTrainingReport exemplar;
   std::int64_t render_target = 0, render_nontarget = 0;
   double render_prior_target = 0;
+  // Mean O_c of the true poses as they are, and of the target poses after
+  // local optimisation (0 when there are none).
+  double render_truth_mean = 0, render_optimised_target_mean = 0;
+  std::int64_t render_optimised_targets = 0, render_optimised_nontargets = 0;
   TextureClassReport texture;
   double seconds = 0;
   std::string ToString() const;
