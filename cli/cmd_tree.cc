@@ -1,10 +1,14 @@
 // `mvpose tree build|info|train`: the exemplar tree and its likelihoods.
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "commands.h"
+#include "mvpose/adapt/tree_adaptation.h"
+#include "mvpose/atomic_file.h"
 #include "mvpose/exemplar/tree_builder.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/body.h"
@@ -103,7 +107,72 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
                   "Rendering classes: also score every target and non-target after local optimisation, labelled "
                   "again by its distance to the truth (docs/local-optimisation.md)");
 
-  *run = [cmd, build, info, train, b, info_path, t]() {
+  // adapt
+  struct AdaptArgs {
+    std::string file, shape, out;
+    int warp_level = 0;
+    int check = adapt::TreeAdaptationOptions{}.check_nodes;
+    int threads = 0;
+  };
+  auto a = std::make_shared<AdaptArgs>();
+  CLI::App* adapt_cmd = cmd->add_subcommand(
+      "adapt",
+      "Adapt a tree to another body shape without rebuilding it (docs/adaptation.md): the upper levels\n"
+      "are re-rendered with the shape, each node of the warp level is matched to its re-rendering by\n"
+      "shape contexts and a thin-plate spline, and the warp moves all exemplars below it. The\n"
+      "likelihoods of FILE are copied beside OUT. Prints the chamfer error of a sample of warped\n"
+      "exemplars against re-rendered ones, next to that of the unadapted exemplars.");
+  adapt_cmd->add_option("file", a->file, "Tree file (usually built for the generic model)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  adapt_cmd->add_option("--shape", a->shape, "Body shape JSON, e.g. from `mvpose adapt`")
+      ->required()
+      ->check(CLI::ExistingFile);
+  adapt_cmd->add_option("--out", a->out, "Adapted tree file")->required();
+  adapt_cmd->add_option("--warp-level", a->warp_level,
+                        "Level whose nodes get one warp each (0 = the level above the leaves)")
+      ->capture_default_str();
+  adapt_cmd->add_option("--check", a->check,
+                        "Exemplars below the warp level re-rendered to measure the error (0 = none)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  adapt_cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
+
+  *run = [cmd, build, info, train, b, info_path, t, adapt_cmd, a]() {
+    if (adapt_cmd->parsed()) {
+      exemplar::ExemplarTree::OpenOptions open;
+      open.allow_other_shape = true;
+      const exemplar::ExemplarTree tree = exemplar::ExemplarTree::Open(a->file, open);
+      const sq::BodyShape shape = sq::ReadBodyShape(a->shape);
+      adapt::TreeAdaptationOptions options;
+      options.warp_level = a->warp_level;
+      options.check_nodes = a->check;
+      options.threads = a->threads;
+      adapt::TreeAdaptationReport report;
+      std::string last;
+      const exemplar::TreeData data = adapt::AdaptTree(tree, shape, options, &report,
+                                                       [&](const std::string& stage, int done, int total) {
+                                                         if (stage != last) Progress(stage + " ...");
+                                                         last = stage;
+                                                         ProgressBar(stage, done, total);
+                                                       });
+      exemplar::ExemplarTree::Write(a->out, data);
+      std::cout << report.ToString() << "\nadapted tree written to " << a->out << "\n";
+      const std::filesystem::path lik = RecognitionModel::LikelihoodsPathFor(a->file);
+      if (std::filesystem::exists(lik)) {
+        std::ifstream in(lik, std::ios::binary);
+        std::ostringstream bytes;
+        bytes << in.rdbuf();
+        if (!in && !in.eof()) throw std::runtime_error(lik.string() + ": cannot read the likelihoods");
+        const std::filesystem::path out_lik = RecognitionModel::LikelihoodsPathFor(a->out);
+        WriteFileAtomically(out_lik, bytes.str());
+        std::cout << "likelihoods copied to " << out_lik
+                  << " (learned with the original shape; `mvpose tree train` re-learns them)\n";
+      } else {
+        std::cout << "no likelihoods beside " << a->file << " (run `mvpose tree train` on the adapted tree)\n";
+      }
+      return 0;
+    }
     if (build->parsed()) {
       const sq::BodyShape shape = LoadShape(b->shape);
       exemplar::TreeBuildOptions options = exemplar::TreeBuildOptions::Preset(b->preset);

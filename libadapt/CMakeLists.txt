@@ -12,11 +12,12 @@ set(MVPOSE_ADAPT_CANDIDATE_SOURCES
   src/shape_adaptation.cc
   src/frame_selection.cc
   src/texture_model.cc
+  src/tree_adaptation.cc
 )
 mvpose_existing_sources(MVPOSE_ADAPT_SOURCES ${MVPOSE_ADAPT_CANDIDATE_SOURCES})
 if(MVPOSE_ADAPT_SOURCES)
   mvpose_add_library(NAME adapt
     SOURCES ${MVPOSE_ADAPT_SOURCES}
-    PUBLIC_LINK_LIBS mvpose::superquadric opencv_core
-    PRIVATE_LINK_LIBS opencv_imgproc ${MVPOSE_NLOPT_TARGET} TBB::tbb)
+    PUBLIC_LINK_LIBS mvpose::exemplar mvpose::superquadric opencv_core
+    PRIVATE_LINK_LIBS opencv_imgproc ${MVPOSE_NLOPT_TARGET} nlohmann_json::nlohmann_json TBB::tbb)
 endif()

@@ -106,15 +106,14 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
   std::vector<std::string> motions(datasets.size(), "given");
   if (datasets.empty()) {
     // Even scenes: procedural motion (turns included); odd: motion capture.
-    SceneSeries series;
-    series.frames = options.frames;
-    series.first_seed = options.first_seed;
-    series.cameras = options.cameras;
-    series.clutter = options.clutter;
-    series.threads = options.threads;
-    series.clips = MocapClips(options.shared_dir);
-    series.clip_stride = 11;
-    series.clip_offset = 3;
+    const SceneSeries series{.frames = options.frames,
+                             .first_seed = options.first_seed,
+                             .cameras = options.cameras,
+                             .clutter = options.clutter,
+                             .threads = options.threads,
+                             .clips = MocapClips(options.shared_dir),
+                             .clip_stride = 11,
+                             .clip_offset = 3};
     for (int i = 0; i < options.scenes; ++i) {
       const SynthOptions so = series.Scene(i, options.out_dir / "scenes" / ("scene" + std::to_string(i)));
       const std::string motion = so.motion == "procedural" ? so.motion : fs::path(so.motion).filename().string();

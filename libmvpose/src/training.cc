@@ -76,14 +76,14 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
       root = temp_dir;
     }
     std::filesystem::create_directories(root);
-    SceneSeries series;
-    series.frames = options.frames_per_scene;
-    series.first_seed = options.first_seed;
-    series.cameras = options.cameras;
-    series.clutter = options.clutter;
-    series.threads = options.threads;
-    series.clips = MocapClips(options.shared_dir);
-    series.clip_stride = 7;
+    const SceneSeries series{.frames = options.frames_per_scene,
+                             .first_seed = options.first_seed,
+                             .cameras = options.cameras,
+                             .clutter = options.clutter,
+                             .threads = options.threads,
+                             .clips = MocapClips(options.shared_dir),
+                             .clip_stride = 7,
+                             .clip_offset = 0};
     for (int i = 0; i < options.scenes; ++i) {
       const SynthOptions so = series.Scene(i, root / ("scene" + std::to_string(i)));
       say("training scenes", i, options.scenes);

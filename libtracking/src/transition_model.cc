@@ -128,10 +128,15 @@ std::string CompactNumberArrays(const std::string& in) {
 
 }  // namespace
 
-void DisplacementDensity::UpdateLog() {
-  log_density.resize(density.size());
-  for (std::size_t i = 0; i < density.size(); ++i) log_density[i] = std::log(density[i]);
+namespace {
+std::vector<double> Logs(const std::vector<double>& v) {
+  std::vector<double> out(v.size());
+  for (std::size_t i = 0; i < v.size(); ++i) out[i] = std::log(v[i]);
+  return out;
 }
+}  // namespace
+
+void DisplacementDensity::UpdateLog() { log_density = Logs(density); }
 
 double DisplacementDensity::LogDensity(double d_cm) const {
   assert(log_density.size() == density.size() && !density.empty());
@@ -145,10 +150,7 @@ double DisplacementDensity::LogDensity(double d_cm) const {
   return (1 - f) * log_density[i] + f * log_density[i + 1];
 }
 
-void HeadingDensity::UpdateLog() {
-  log_density.resize(density.size());
-  for (std::size_t i = 0; i < density.size(); ++i) log_density[i] = std::log(density[i]);
-}
+void HeadingDensity::UpdateLog() { log_density = Logs(density); }
 
 double HeadingDensity::LogDensity(double alpha) const {
   assert(log_density.size() == density.size() && !density.empty());
