@@ -113,6 +113,7 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
     int warp_level = 0;
     int check = adapt::TreeAdaptationOptions{}.check_nodes;
     int threads = 0;
+    bool rerender = false;
   };
   auto a = std::make_shared<AdaptArgs>();
   CLI::App* adapt_cmd = cmd->add_subcommand(
@@ -136,6 +137,9 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
                         "Exemplars below the warp level re-rendered to measure the error (0 = none)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  adapt_cmd->add_flag("--rerender", a->rerender,
+                      "Re-render every exemplar with the shape instead of warping (exact, the clustering kept; "
+                      "about as fast here)");
   adapt_cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
 
   *run = [cmd, build, info, train, b, info_path, t, adapt_cmd, a]() {
@@ -148,6 +152,7 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
       options.warp_level = a->warp_level;
       options.check_nodes = a->check;
       options.threads = a->threads;
+      if (a->rerender) options.method = adapt::TreeAdaptationOptions::Method::kRerender;
       adapt::TreeAdaptationReport report;
       std::string last;
       const exemplar::TreeData data = adapt::AdaptTree(tree, shape, options, &report,

@@ -204,19 +204,33 @@ ThinPlateSpline::ThinPlateSpline(const std::vector<Eigen::Vector2d>& source, con
   a_ = sol.bottomRows(3);
 }
 
-Eigen::Vector2d ThinPlateSpline::operator()(const Eigen::Vector2d& p) const {
-  if (source_.empty()) return p;
+Eigen::Vector2d ThinPlateSpline::Evaluate(const Eigen::Vector2d& p, Eigen::Matrix2d* jacobian) const {
+  if (source_.empty()) {
+    if (jacobian) jacobian->setIdentity();
+    return p;
+  }
   Eigen::Vector2d out = a_.row(0).transpose() + p.x() * a_.row(1).transpose() + p.y() * a_.row(2).transpose();
-  for (std::size_t i = 0; i < source_.size(); ++i)
-    out += Kernel((source_[i] - p).squaredNorm()) * w_.row(static_cast<Eigen::Index>(i)).transpose();
+  Eigen::Matrix2d j;
+  j.col(0) = a_.row(1).transpose();
+  j.col(1) = a_.row(2).transpose();
+  for (std::size_t i = 0; i < source_.size(); ++i) {
+    const Eigen::Vector2d d = p - source_[i];
+    const double r2 = d.squaredNorm();
+    if (!(r2 > 0)) continue;  // U and its gradient vanish at r = 0
+    const double log_r2 = std::log(r2);
+    const Eigen::Vector2d w = w_.row(static_cast<Eigen::Index>(i)).transpose();
+    out += r2 * log_r2 * w;
+    if (jacobian) j += w * (2 * (log_r2 + 1) * d).transpose();
+  }
+  if (jacobian) *jacobian = j;
   return out;
 }
 
+Eigen::Vector2d ThinPlateSpline::operator()(const Eigen::Vector2d& p) const { return Evaluate(p, nullptr); }
+
 Eigen::Matrix2d ThinPlateSpline::Jacobian(const Eigen::Vector2d& p) const {
   Eigen::Matrix2d j;
-  const double h = 0.5;
-  j.col(0) = ((*this)(p + Eigen::Vector2d(h, 0)) - (*this)(p - Eigen::Vector2d(h, 0))) / (2 * h);
-  j.col(1) = ((*this)(p + Eigen::Vector2d(0, h)) - (*this)(p - Eigen::Vector2d(0, h))) / (2 * h);
+  Evaluate(p, &j);
   return j;
 }
 
@@ -262,14 +276,14 @@ std::vector<EdgePoint> WarpPoints(std::span<const EdgePoint> points, const ThinP
   seen.reserve(points.size());
   for (const EdgePoint& p : points) {
     const Eigen::Vector2d x(p.x, p.y);
-    const Eigen::Vector2d y = warp(x);
+    Eigen::Matrix2d j;
+    const Eigen::Vector2d y = warp.Evaluate(x, &j);
     if (!y.allFinite() || std::abs(y.x()) > 32000 || std::abs(y.y()) > 32000) continue;
     EdgePoint q;
     q.x = static_cast<std::int16_t>(std::lround(y.x()));
     q.y = static_cast<std::int16_t>(std::lround(y.y()));
     // The gradient (the edge normal) at the bin centre, turned by J^-T.
     const double angle = (p.bin + 0.5) * std::numbers::pi / orientation_bins;
-    const Eigen::Matrix2d j = warp.Jacobian(x);
     const Eigen::Vector2d g = j.inverse().transpose() * Eigen::Vector2d(std::cos(angle), std::sin(angle));
     q.bin = static_cast<std::uint8_t>(g.allFinite() && g.norm() > 0
                                           ? exemplar::OrientationBin(std::atan2(g.y(), g.x()), orientation_bins)
@@ -303,8 +317,13 @@ double SymmetricChamfer(std::span<const EdgePoint> a, std::span<const EdgePoint>
 std::string TreeAdaptationReport::ToString() const {
   std::ostringstream s;
   s.precision(3);
-  s << "tree adaptation: " << rerendered << " exemplars of levels 1-" << warp_level << " re-rendered, " << warps
-    << " level-" << warp_level << " warps applied to " << warped << " exemplars below, " << seconds << " s";
+  if (warps == 0) {
+    s << "tree adaptation: all " << rerendered << " exemplars re-rendered, " << seconds << " s";
+    return s.str();
+  }
+  s << "tree adaptation: " << rerendered << " exemplars of levels 1-" << warp_level << " re-rendered ("
+    << render_seconds << " s), " << warps << " level-" << warp_level << " warps applied to " << warped
+    << " exemplars below (" << warp_seconds << " s), " << seconds << " s in all";
   if (checked > 0)
     s << "\ncheck on " << checked << " re-rendered exemplars below level " << warp_level << ": chamfer error " << chamfer_adapted
       << " px adapted, " << chamfer_unadapted << " px not adapted ("
@@ -318,8 +337,10 @@ TreeData AdaptTree(const ExemplarTree& tree, const sq::BodyShape& shape, const T
   if (!options.shape_context.IsValid(&why)) throw std::invalid_argument("tree adaptation: " + why);
   if (!shape.IsValid(&why)) throw std::invalid_argument("tree adaptation: shape: " + why);
   if (tree.num_levels() < 2) throw std::invalid_argument("tree adaptation: the tree needs at least 2 levels");
-  const int warp_level = options.warp_level == 0 ? tree.num_levels() - 1 : options.warp_level;
-  if (warp_level < 1 || warp_level >= tree.num_levels())
+  const bool rerender = options.method == TreeAdaptationOptions::Method::kRerender;
+  const int warp_level = rerender ? tree.num_levels()
+                                  : (options.warp_level == 0 ? tree.num_levels() - 1 : options.warp_level);
+  if (!rerender && (warp_level < 1 || warp_level >= tree.num_levels()))
     throw std::invalid_argument("tree adaptation: warp_level " + std::to_string(options.warp_level) +
                                 " outside 1.." + std::to_string(tree.num_levels() - 1));
   std::optional<tbb::global_control> threads;
@@ -343,9 +364,11 @@ TreeData AdaptTree(const ExemplarTree& tree, const sq::BodyShape& shape, const T
     points[i] = renderer.Render(space.PoseOf(nodes[i].prototype_key));
   });
   say(render_stage, static_cast<int>(top_end), static_cast<int>(top_end));
+  const double render_seconds = Since(t0);
+  const auto t_warp = Clock::now();
 
   // 2. A warp per node of the warp level, applied to its descendants.
-  const auto level2 = tree.level(warp_level);
+  const auto level2 = rerender ? std::span<const TreeNode>() : tree.level(warp_level);
   int warped = 0;
   std::vector<int> warped_per_node(level2.size(), 0);
   say("warping the sub-trees", 0, static_cast<int>(level2.size()));
@@ -360,6 +383,7 @@ TreeData AdaptTree(const ExemplarTree& tree, const sq::BodyShape& shape, const T
   });
   for (int w : warped_per_node) warped += w;
   say("warping the sub-trees", static_cast<int>(level2.size()), static_cast<int>(level2.size()));
+  const double warp_seconds = Since(t_warp);
 
   TreeData data = tree.ToData();
   data.points.clear();
@@ -372,9 +396,10 @@ TreeData AdaptTree(const ExemplarTree& tree, const sq::BodyShape& shape, const T
   data.shape_hash = exemplar::ShapeHash(shape);
   nlohmann::json params = nlohmann::json::parse(data.build_parameters_json);
   params["adapted"] = {{"from_shape_hash", std::to_string(from_hash)},
-                       {"method", "levels 1-" + std::to_string(warp_level) +
-                                      " re-rendered; shape-context + thin-plate-spline warps of level " +
-                                      std::to_string(warp_level) + " applied to their sub-trees"},
+                       {"method", rerender ? std::string("every exemplar re-rendered")
+                                           : "levels 1-" + std::to_string(warp_level) +
+                                                 " re-rendered; shape-context + thin-plate-spline warps of level " +
+                                                 std::to_string(warp_level) + " applied to their sub-trees"},
                        {"shape_context_points", options.shape_context.points},
                        {"lambda0", options.shape_context.lambda0}};
   data.build_parameters_json = params.dump();
@@ -386,6 +411,8 @@ TreeData AdaptTree(const ExemplarTree& tree, const sq::BodyShape& shape, const T
   rep.warps = static_cast<int>(level2.size());
   rep.warped = warped;
   rep.seconds = seconds;
+  rep.render_seconds = render_seconds;
+  rep.warp_seconds = warp_seconds;
   // 3. Check against re-rendered exemplars below level 2.
   const std::uint32_t below_begin = top_end, total = static_cast<std::uint32_t>(nodes.size());
   if (options.check_nodes > 0 && total > below_begin) {

@@ -76,6 +76,15 @@ TEST(ThinPlateSpline, InterpolatesWithoutRegularisationAndReproducesAffineMaps) 
     EXPECT_LT((smooth(p) - (A * p + t)).norm(), 1e-6);
     EXPECT_LT((smooth.Jacobian(p) - A).norm(), 1e-6);
   }
+  // The closed-form Jacobian against central differences of a non-affine warp.
+  for (int k = 0; k < 10; ++k) {
+    const Eigen::Vector2d p(u(rng), u(rng));
+    Eigen::Matrix2d fd;
+    const double h = 1e-4;
+    fd.col(0) = (exact(p + Eigen::Vector2d(h, 0)) - exact(p - Eigen::Vector2d(h, 0))) / (2 * h);
+    fd.col(1) = (exact(p + Eigen::Vector2d(0, h)) - exact(p - Eigen::Vector2d(0, h))) / (2 * h);
+    EXPECT_LT((exact.Jacobian(p) - fd).norm(), 1e-5 * (1 + fd.norm()));
+  }
   EXPECT_THROW(ThinPlateSpline(src, std::vector<Eigen::Vector2d>(3), 0.0), std::invalid_argument);
   EXPECT_THROW(ThinPlateSpline({src[0], src[1]}, {dst[0], dst[1]}, 0.0), std::invalid_argument);
 }
@@ -176,6 +185,24 @@ TEST(AdaptTree, WarpedExemplarsAreCloserToReRenderedOnesThanTheGenericOnes) {
   EXPECT_GT(report.chamfer_unadapted, 0.5);
   EXPECT_LT(report.chamfer_adapted, 0.8 * report.chamfer_unadapted) << report.ToString();
   std::printf("model vertex error %.1f cm\n%s\n", vertex_cm, report.ToString().c_str());
+
+  // Re-rendering instead: every exemplar is the new shape's rendering.
+  options.method = TreeAdaptationOptions::Method::kRerender;
+  TreeAdaptationReport full;
+  const exemplar::ExemplarTree rerendered = exemplar::ExemplarTree::FromData(AdaptTree(tree, shape, options, &full));
+  EXPECT_EQ(full.warps, 0);
+  EXPECT_EQ(full.checked, 0);
+  EXPECT_EQ(full.rerendered, static_cast<int>(tree.nodes().size()));
+  for (std::size_t i : {std::size_t{0}, tree.nodes().size() / 2, tree.nodes().size() - 1}) {
+    const exemplar::TreeNode& n = rerendered.nodes()[i];
+    const std::vector<EdgePoint> r = renderer.Render(space.PoseOf(n.prototype_key));
+    const auto p = rerendered.points(n);
+    EXPECT_TRUE(std::equal(p.begin(), p.end(), r.begin(), r.end())) << "node " << i;
+  }
+  // A warp level outside 1..L-1 is refused.
+  options.method = TreeAdaptationOptions::Method::kWarp;
+  options.warp_level = tree.num_levels();
+  EXPECT_THROW(AdaptTree(tree, shape, options), std::invalid_argument);
 }
 
 }  // namespace

@@ -70,7 +70,8 @@ class ThinPlateSpline {
   ThinPlateSpline(const std::vector<Eigen::Vector2d>& source, const std::vector<Eigen::Vector2d>& target,
                   double lambda);
   Eigen::Vector2d operator()(const Eigen::Vector2d& p) const;
-  // Jacobian d T / d p, by central differences of half a pixel.
+  // T(p) and its Jacobian d T / d p (closed form: dU/dp = 2 (log r^2 + 1) (p - p_i)).
+  Eigen::Vector2d Evaluate(const Eigen::Vector2d& p, Eigen::Matrix2d* jacobian) const;
   Eigen::Matrix2d Jacobian(const Eigen::Vector2d& p) const;
   bool identity() const { return source_.empty(); }
 
@@ -96,6 +97,12 @@ std::vector<exemplar::EdgePoint> WarpPoints(std::span<const exemplar::EdgePoint>
 double SymmetricChamfer(std::span<const exemplar::EdgePoint> a, std::span<const exemplar::EdgePoint> b);
 
 struct TreeAdaptationOptions {
+  // kWarp: the method's shape-context + TPS warps below the warp level.
+  // kRerender: every exemplar of the tree re-rendered with the new shape
+  // (exact; the clustering stays the generic shape's). The reference's GPU
+  // renderer made this 30x slower than warping; the ray caster here renders
+  // about as fast as the warps are fitted and applied (docs/adaptation.md).
+  enum class Method { kWarp, kRerender } method = Method::kWarp;
   ShapeContextOptions shape_context;
   // Levels 1..warp_level are re-rendered, the warps fitted at warp_level
   // (1 <= warp_level < L); 0 = L - 1, the level above the leaves.
@@ -114,6 +121,7 @@ struct TreeAdaptationReport {
   int warped = 0;           // exemplars below the warp level warped
   int warps = 0;            // warps fitted (nodes of the warp level)
   double seconds = 0;       // adaptation, without the check
+  double render_seconds = 0, warp_seconds = 0;  // its two parts
   int checked = 0;
   double chamfer_adapted = 0;    // mean SymmetricChamfer(warped, re-rendered), pixels
   double chamfer_unadapted = 0;  // mean SymmetricChamfer(old, re-rendered), pixels
