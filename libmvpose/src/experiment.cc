@@ -7,6 +7,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <nlohmann/json.hpp>
+
 #include "mvpose/atomic_file.h"
 #include "mvpose/dataset.h"
 #include "mvpose/papf.h"
@@ -89,6 +91,19 @@ double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth) {
   return (hi - lo) * 180 / M_PI;
 }
 
+std::string SceneReuseMismatch(const DatasetInfo& existing, const SynthOptions& options) {
+  const nlohmann::json g = nlohmann::json::parse(existing.generator, nullptr, /*allow_exceptions=*/false);
+  if (g.is_object() && g.contains("seed") && g.contains("frames")) {
+    if (g["seed"] != options.seed || g["frames"] != options.frames)
+      return "generated with seed " + g["seed"].dump() + " and " + g["frames"].dump() + " frames, expected seed " +
+             std::to_string(options.seed) + " and " + std::to_string(options.frames);
+    return "";
+  }
+  if (existing.num_frames != options.frames)
+    return std::to_string(existing.num_frames) + " frames, expected " + std::to_string(options.frames);
+  return "";
+}
+
 TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, const TrackingExperimentOptions& options,
                                                const std::function<void(const std::string&)>& progress) {
   std::string why;
@@ -120,11 +135,11 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
       const bool reuse = fs::exists(so.out_dir / "dataset.json") && fs::exists(so.out_dir / "groundtruth.jsonl");
       if (reuse) {
         // A scene of an earlier (interrupted) run in the same folder is
-        // reused; only its frame count is checked, not its other options.
-        const Dataset existing = Dataset::Open(so.out_dir);
-        if (existing.info().num_frames != so.frames) throw std::runtime_error(
-            so.out_dir.string() + ": an existing scene with " + std::to_string(existing.info().num_frames) +
-            " frames, expected " + std::to_string(so.frames) + " (remove it or choose another --out)");
+        // reused if it was generated with the same seed and frame count.
+        const std::string mismatch = SceneReuseMismatch(Dataset::Open(so.out_dir).info(), so);
+        if (!mismatch.empty())
+          throw std::runtime_error(so.out_dir.string() + ": an existing scene, " + mismatch +
+                                   " (remove it or choose another --out)");
         say("scene " + std::to_string(i + 1) + "/" + std::to_string(options.scenes) + ": reusing " +
             so.out_dir.string());
       } else {

@@ -351,6 +351,27 @@ TEST(TrackingExperiment, ComparesTheTrackersOnAGivenSceneAndPoolsTheErrors) {
   EXPECT_THROW(RunTrackingExperiment(*fx.model, bad), std::invalid_argument);
 }
 
+TEST(TrackingExperiment, ReusesAGeneratedSceneOnlyForTheSameSeedAndFrames) {
+  SynthOptions so;
+  so.seed = 91002;
+  so.frames = 100;
+  DatasetInfo info;
+  info.num_frames = 72;  // the motion clip was shorter
+  info.generator = R"({"program": "mvpose synth", "seed": 91002, "frames": 100, "frames_written": 72})";
+  EXPECT_EQ(SceneReuseMismatch(info, so), "");
+  so.seed = 91003;
+  EXPECT_NE(SceneReuseMismatch(info, so).find("seed 91002"), std::string::npos);
+  so.seed = 91002;
+  so.frames = 40;
+  EXPECT_NE(SceneReuseMismatch(info, so).find("100 frames"), std::string::npos);
+  // Without a generator record: the frame count decides.
+  info.generator = "";
+  info.num_frames = 40;
+  EXPECT_EQ(SceneReuseMismatch(info, so), "");
+  info.num_frames = 39;
+  EXPECT_NE(SceneReuseMismatch(info, so), "");
+}
+
 TEST(TrackingExperiment, HeadingRangeUnwrapsFullTurns) {
   // The shoulder line turned by 10 degrees per frame for 40 frames: 390
   // degrees in all, across the +-180 seam several times.

@@ -15,6 +15,7 @@
 #include "mvpose/evaluation.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/records.h"
+#include "mvpose/synth.h"
 
 namespace mvpose {
 
@@ -77,6 +78,12 @@ struct TrackingExperimentReport {
 
 // Range of the unwrapped heading of the first ground-truth person (degrees).
 double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth);
+
+// Why an existing dataset cannot stand for the scene `options` would
+// generate ("" = it can): the seed and frame count its generator recorded
+// must be the options' (a motion clip shorter than the frames asked for
+// writes fewer frames); without that record, its frame count must match.
+std::string SceneReuseMismatch(const DatasetInfo& existing, const SynthOptions& options);
 
 // Runs the experiment; writes per scene <out_dir>/<name>/poses-*.jsonl and
 // error.png, and <out_dir>/table.md. `progress` gets one line per step.

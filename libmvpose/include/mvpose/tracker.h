@@ -58,9 +58,10 @@ struct TrackerOptions {
   int predictions = 400;       // N_pred = K_PosVerRdr / 2 for the next frame (0 = no predictions)
   std::uint32_t seed = 1;
   // Weight of the motion model's walking-direction term (transition_model.h)
-  // inside the transition; 0 = (T4) alone, as in the method. Ignored for a
-  // model without the term.
-  double heading_weight = 1.0;
+  // inside the transition; 0 = (T4) alone, as in the method (the default:
+  // on held-out scenes the term helped where people walk and hurt where
+  // they stand, docs/tracking.md). Ignored for a model without the term.
+  double heading_weight = 0.0;
   // (M5) default, or (M4): tracking.md open point 1.
   enum class Emission { kLikelihood, kProbability } emission = Emission::kLikelihood;
   // Kalman noise, sampling and inverse kinematics of the predictions
