@@ -1,14 +1,11 @@
 // `mvpose tree build|info|train`: the exemplar tree and its likelihoods.
-#include <fstream>
 #include <iostream>
-#include <sstream>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "commands.h"
 #include "mvpose/adapt/tree_adaptation.h"
-#include "mvpose/atomic_file.h"
 #include "mvpose/exemplar/tree_builder.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/body.h"
@@ -165,12 +162,8 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
       std::cout << report.ToString() << "\nadapted tree written to " << a->out << "\n";
       const std::filesystem::path lik = RecognitionModel::LikelihoodsPathFor(a->file);
       if (std::filesystem::exists(lik)) {
-        std::ifstream in(lik, std::ios::binary);
-        std::ostringstream bytes;
-        bytes << in.rdbuf();
-        if (!in && !in.eof()) throw std::runtime_error(lik.string() + ": cannot read the likelihoods");
         const std::filesystem::path out_lik = RecognitionModel::LikelihoodsPathFor(a->out);
-        WriteFileAtomically(out_lik, bytes.str());
+        exemplar::DensitySet::Read(lik).Write(out_lik);  // validated, written atomically
         std::cout << "likelihoods copied to " << out_lik
                   << " (learned with the original shape; `mvpose tree train` re-learns them)\n";
       } else {

@@ -9,6 +9,7 @@
 #include <random>
 #include <sstream>
 #include <stdexcept>
+#include <unordered_set>
 
 #include <Eigen/Dense>
 #include <nlohmann/json.hpp>
@@ -272,8 +273,8 @@ std::vector<EdgePoint> WarpPoints(std::span<const EdgePoint> points, const ThinP
     out.assign(points.begin(), points.end());
     return out;
   }
-  std::vector<std::uint64_t> seen;
-  seen.reserve(points.size());
+  std::unordered_set<std::uint64_t> seen;
+  seen.reserve(2 * points.size());
   for (const EdgePoint& p : points) {
     const Eigen::Vector2d x(p.x, p.y);
     Eigen::Matrix2d j;
@@ -290,9 +291,7 @@ std::vector<EdgePoint> WarpPoints(std::span<const EdgePoint> points, const ThinP
                                           : p.bin);
     const std::uint64_t key = (static_cast<std::uint64_t>(static_cast<std::uint16_t>(q.x)) << 24) |
                               (static_cast<std::uint64_t>(static_cast<std::uint16_t>(q.y)) << 8) | q.bin;
-    if (std::find(seen.begin(), seen.end(), key) != seen.end()) continue;
-    seen.push_back(key);
-    out.push_back(q);
+    if (seen.insert(key).second) out.push_back(q);
   }
   return out;
 }

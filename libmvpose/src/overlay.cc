@@ -186,6 +186,25 @@ OverlayModels OverlayModels::ForDataset(const Dataset& dataset, const std::optio
   return m;
 }
 
+namespace {
+
+// Views side by side, shorter ones padded at the bottom with `pad`, each
+// followed by a `separator`-pixel column of that colour (0 = none).
+cv::Mat JoinViews(std::vector<cv::Mat> views, const cv::Scalar& pad, int separator = 0,
+                  const cv::Scalar& separator_colour = cv::Scalar()) {
+  int rows = 0;
+  for (const cv::Mat& v : views) rows = std::max(rows, v.rows);
+  for (cv::Mat& v : views) {
+    if (v.rows < rows) cv::copyMakeBorder(v, v, 0, rows - v.rows, 0, 0, cv::BORDER_CONSTANT, pad);
+    if (separator > 0) cv::copyMakeBorder(v, v, 0, 0, 0, separator, cv::BORDER_CONSTANT, separator_colour);
+  }
+  cv::Mat joined;
+  cv::hconcat(views, joined);
+  return joined;
+}
+
+}  // namespace
+
 cv::Mat DrawPreprocessingOverlay(const std::vector<cv::Mat>& images, const FramePreprocessing& pre, double scale) {
   if (!(scale > 0 && scale <= 4)) throw std::invalid_argument("DrawPreprocessingOverlay: scale must be in (0, 4]");
   std::vector<cv::Mat> tiles;
@@ -216,13 +235,7 @@ cv::Mat DrawPreprocessingOverlay(const std::vector<cv::Mat>& images, const Frame
     tiles.push_back(small);
   }
   if (tiles.empty()) throw std::invalid_argument("DrawPreprocessingOverlay: no images");
-  const int rows = std::max_element(tiles.begin(), tiles.end(), [](const cv::Mat& a, const cv::Mat& b) {
-                     return a.rows < b.rows;
-                   })->rows;
-  for (cv::Mat& t : tiles)
-    if (t.rows < rows) cv::copyMakeBorder(t, t, 0, rows - t.rows, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(255, 255, 255));
-  cv::Mat row;
-  cv::hconcat(tiles, row);
+  const cv::Mat row = JoinViews(std::move(tiles), cv::Scalar(255, 255, 255));
   cv::Mat out(row.rows + 44, row.cols, CV_8UC3, cv::Scalar(255, 255, 255));
   row.copyTo(out(cv::Rect(0, 44, row.cols, row.rows)));
   const std::string line1 = "frame " + std::to_string(pre.frame) + ": " + std::to_string(pre.blobs.size()) +
@@ -263,15 +276,8 @@ cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord*
     cv::putText(img, camera.name(), {6, img.rows - 8}, kFont, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
     views.push_back(img);
   }
-  // Views of different sizes: pad to the tallest.
-  int rows = 0;
-  for (const cv::Mat& v : views) rows = std::max(rows, v.rows);
-  for (cv::Mat& v : views) {
-    if (v.rows < rows) cv::copyMakeBorder(v, v, 0, rows - v.rows, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(0, 0, 0));
-    cv::copyMakeBorder(v, v, 0, 0, 0, 2, cv::BORDER_CONSTANT, cv::Scalar(25, 25, 25));  // separator
-  }
-  cv::Mat joined;
-  cv::hconcat(views, joined);
+  // Views of different sizes: padded to the tallest, with a separator.
+  cv::Mat joined = JoinViews(std::move(views), cv::Scalar(0, 0, 0), 2, cv::Scalar(25, 25, 25));
   cv::copyMakeBorder(joined, joined, kTitleBar, 0, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(25, 25, 25));
   std::vector<OverlaySource> sources;
   if (ground_truth) sources.push_back(OverlaySource::kGroundTruth);

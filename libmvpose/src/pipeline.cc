@@ -34,6 +34,23 @@ struct ChoicePtr {
   std::vector<std::string> names;
 };
 
+// A ChoicePtr for an enum field from one table of (name, value) pairs.
+template <class E>
+ChoicePtr Choice(E* field, std::vector<std::pair<std::string, E>> table) {
+  ChoicePtr c;
+  for (const auto& entry : table) c.names.push_back(entry.first);
+  c.get = [field, table] {
+    for (const auto& [name, value] : table)
+      if (*field == value) return name;
+    return std::string("?");
+  };
+  c.set = [field, table](const std::string& text) {
+    for (const auto& [name, value] : table)
+      if (name == text) *field = value;
+  };
+  return c;
+}
+
 using FieldPtr = std::variant<int*, double*, float*, bool*, ChoicePtr>;
 struct Field {
   const char* key;
@@ -88,13 +105,8 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"tracker.states_per_frame", &c.tracker.states_per_frame},
       {"tracker.predictions", &c.tracker.predictions},
       {"tracker.heading_weight", &c.tracker.heading_weight},
-      {"tracker.emission", ChoicePtr{[&c] { return c.tracker.emission == TrackerOptions::Emission::kLikelihood
-                                                   ? std::string("likelihood") : std::string("probability"); },
-                                     [&c](const std::string& v) {
-                                       c.tracker.emission = v == "likelihood" ? TrackerOptions::Emission::kLikelihood
-                                                                              : TrackerOptions::Emission::kProbability;
-                                     },
-                                     {"likelihood", "probability"}}},
+      {"tracker.emission", Choice(&c.tracker.emission, {{"likelihood", TrackerOptions::Emission::kLikelihood},
+                                                        {"probability", TrackerOptions::Emission::kProbability}})},
   };
 }
 

@@ -172,7 +172,16 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
     pf.match_likelihoods = model->match ? &*model->match : nullptr;
     pf.selection_likelihoods = model->selection ? &*model->selection : nullptr;
     const sq::UpperBodyPose gt_pose(frame_truth[i]->full_pose.vector().head<sq::kUpperBodyPoseDim>());
-    for (float o : render.Scores(pf, gt_pose)) {
+    // O_c of poses in every view, scored in one parallel batch (one
+    // ray-casting scene per worker, re-posed).
+    auto score = [&](const std::vector<sq::UpperBodyPose>& poses) {
+      std::vector<Hypothesis> batch(poses.size());
+      for (std::size_t k = 0; k < poses.size(); ++k) batch[k].pose = poses[k];
+      render.Score(pf, &batch);
+      return batch;
+    };
+    const std::vector<Hypothesis> truth_scored = score({gt_pose});
+    for (float o : truth_scored[0].render_scores) {
       target.push_back(o);
       truth_sum += o;
       ++truth_n;
@@ -185,19 +194,17 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
     for (const Hypothesis& h : hyps) tf.hypotheses.push_back(h.pose);
     texture_sequences[frame_dataset[i]].push_back(std::move(tf));
     const sq::PosedBody gt_body = sq::PoseBody(model->shape, gt_pose);
-    auto distance = [&](const std::array<Eigen::Vector3d, sq::kNumLocations>& locations) {
-      double sum = 0;
-      for (int l = 0; l < sq::kNumLocations; ++l) sum += (locations[l] - gt_body.locations[l]).norm();
-      return sum / sq::kNumLocations;
+    auto is_correct = [&](const sq::UpperBodyPose& pose) {
+      return sq::PoseDistance(sq::PoseBody(model->shape, pose), gt_body) < options.correct_distance;
     };
-    std::vector<const Hypothesis*> correct, wrong;
+    std::vector<sq::UpperBodyPose> correct, wrong;
     for (const Hypothesis& h : hyps) {
       ++hyps_total;
-      if (distance(h.locations) < options.correct_distance) {
+      if (is_correct(h.pose)) {
         ++hyps_correct;
-        correct.push_back(&h);
+        correct.push_back(h.pose);
       } else {
-        wrong.push_back(&h);
+        wrong.push_back(h.pose);
       }
     }
     // The best-ranked correct ones (the cascade keeps its order), random wrong ones.
@@ -206,19 +213,19 @@ exemplar::DensitySet TrainRecognitionModel(RecognitionModel* model, const TreeTr
     std::shuffle(wrong.begin(), wrong.end(), rng);
     if (static_cast<int>(wrong.size()) > options.render_nontarget_per_frame)
       wrong.resize(static_cast<std::size_t>(options.render_nontarget_per_frame));
-    for (const Hypothesis* h : correct)
-      for (float o : render.Scores(pf, h->pose)) target.push_back(o);
-    for (const Hypothesis* h : wrong)
-      for (float o : render.Scores(pf, h->pose)) nontarget.push_back(o);
+    for (const Hypothesis& h : score(correct))
+      for (float o : h.render_scores) target.push_back(o);
+    for (const Hypothesis& h : score(wrong))
+      for (float o : h.render_scores) nontarget.push_back(o);
     if (options.render_optimised) {
       std::vector<sq::UpperBodyPose> poses{gt_pose};
-      for (const Hypothesis* h : correct) poses.push_back(h->pose);
-      for (const Hypothesis* h : wrong) poses.push_back(h->pose);
+      poses.insert(poses.end(), correct.begin(), correct.end());
+      poses.insert(poses.end(), wrong.begin(), wrong.end());
       const Recogniser& rec = *recognisers[frame_dataset[i]];
-      for (const sq::UpperBodyPose& p : rec.OptimisePoses(pf, poses)) {
-        const bool is_target = distance(sq::PoseBody(model->shape, p).locations) < options.correct_distance;
-        for (float o : render.Scores(pf, p)) {
-          if (is_target) {
+      for (const Hypothesis& h : score(rec.OptimisePoses(pf, poses))) {
+        const bool target_pose = is_correct(h.pose);
+        for (float o : h.render_scores) {
+          if (target_pose) {
             target.push_back(o);
             optimised_target_sum += o;
             ++rep.render_optimised_targets;

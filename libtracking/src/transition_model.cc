@@ -134,6 +134,17 @@ std::vector<double> Logs(const std::vector<double>& v) {
   for (std::size_t i = 0; i < v.size(); ++i) out[i] = std::log(v[i]);
   return out;
 }
+
+// Linear interpolation between bin centres; x in units of bins relative to
+// the first centre, held constant beyond the first and last centres.
+double InterpolateCentres(const std::vector<double>& v, double x) {
+  const int n = static_cast<int>(v.size());
+  if (x <= 0) return v[0];
+  const int i = static_cast<int>(x);
+  if (i >= n - 1) return v[n - 1];
+  const double f = x - i;
+  return (1 - f) * v[i] + f * v[i + 1];
+}
 }  // namespace
 
 void DisplacementDensity::UpdateLog() { log_density = Logs(density); }
@@ -143,11 +154,7 @@ double DisplacementDensity::LogDensity(double d_cm) const {
   const int n = static_cast<int>(log_density.size());
   const double x = d_cm / bin_width_cm - 0.5;  // in units of bins, relative to the first centre
   if (!(x < n - 0.5)) return std::log(floor);  // beyond the support (or NaN)
-  if (x <= 0) return log_density[0];
-  const int i = static_cast<int>(x);
-  if (i >= n - 1) return log_density[n - 1];
-  const double f = x - i;
-  return (1 - f) * log_density[i] + f * log_density[i + 1];
+  return InterpolateCentres(log_density, x);
 }
 
 void HeadingDensity::UpdateLog() { log_density = Logs(density); }
@@ -156,12 +163,7 @@ double HeadingDensity::LogDensity(double alpha) const {
   assert(log_density.size() == density.size() && !density.empty());
   const int n = static_cast<int>(log_density.size());
   if (!std::isfinite(alpha)) return log_density[n / 2];
-  const double x = std::clamp(alpha, 0.0, std::numbers::pi) / bin_width_rad - 0.5;
-  if (x <= 0) return log_density[0];
-  const int i = static_cast<int>(x);
-  if (i >= n - 1) return log_density[n - 1];
-  const double f = x - i;
-  return (1 - f) * log_density[i] + f * log_density[i + 1];
+  return InterpolateCentres(log_density, std::clamp(alpha, 0.0, std::numbers::pi) / bin_width_rad - 0.5);
 }
 
 bool TransitionTrainingOptions::IsValid(std::string* why) const {
