@@ -1,4 +1,5 @@
 // `mvpose run`: recover the poses of a dataset.
+#include <cstdio>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -9,6 +10,7 @@
 #include <tbb/global_control.h>
 
 #include "commands.h"
+#include "mvpose/adaptation.h"
 #include "mvpose/dataset.h"
 #include "mvpose/exemplar/tree_file.h"
 #include "mvpose/papf.h"
@@ -33,6 +35,7 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     std::string config;
     std::vector<std::string> set;
     std::string shape;
+    bool keep_tree = false;
     int threads = 0;
     bool timing = false;
     int candidates = 0;
@@ -82,8 +85,10 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
   cmd->add_option("--set", a->set, "Override one configuration value, key=value (repeatable)");
   cmd->add_option("--shape", a->shape,
                   "Body shape JSON, e.g. from `mvpose adapt` (default: the generic model); a tree built for another "
-                  "shape is used as it is")
+                  "shape is adapted to it first by re-rendering its exemplars (exact; seconds for the default tree)")
       ->check(CLI::ExistingFile);
+  cmd->add_flag("--keep-tree", a->keep_tree,
+                "With --shape: use a tree built for another shape as it is (no re-rendering)");
   cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
   cmd->add_flag("--timing", a->timing, "Print the per-stage time per frame (like Table 6.1)");
   cmd->add_option("--candidates", a->candidates, "Also write the next K ranked hypotheses")->capture_default_str();
@@ -112,9 +117,26 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
                                                       static_cast<std::size_t>(a->threads));
     const sq::BodyShape shape = a->shape.empty() ? sq::BodyShape::Generic() : sq::ReadBodyShape(a->shape);
     const Dataset dataset = Dataset::Open(a->dataset);
-    const RecognitionModel model = RecognitionModel::Load(a->tree, shape, /*allow_other_shape=*/!a->shape.empty());
-    if (!a->shape.empty() && model.tree->shape_hash() != exemplar::ShapeHash(shape))
-      Progress("the tree was built for another body shape: its exemplars are not adapted to " + a->shape);
+    RecognitionModel model = RecognitionModel::Load(a->tree, shape, /*allow_other_shape=*/!a->shape.empty());
+    if (!a->shape.empty() && model.tree->shape_hash() != exemplar::ShapeHash(shape)) {
+      if (a->keep_tree) {
+        Progress("the tree was built for another body shape: its exemplars are not adapted to " + a->shape);
+      } else {
+        adapt::TreeAdaptationOptions tree_options;
+        tree_options.method = adapt::TreeAdaptationOptions::Method::kRerender;
+        tree_options.check_nodes = 0;
+        tree_options.threads = a->threads;
+        adapt::TreeAdaptationReport report;
+        model = AdaptRecognitionModel(model, shape, tree_options, &report,
+                                      [](const std::string& stage, int done, int total) {
+                                        ProgressBar(stage, done, total);
+                                      });
+        char secs[32];
+        std::snprintf(secs, sizeof secs, "%.1f", report.seconds);
+        Progress("the tree was built for another body shape: its " + std::to_string(report.rerendered) +
+                 " exemplars re-rendered for " + a->shape + " in " + secs + " s (likelihoods kept)");
+      }
+    }
     Progress(model.Describe());
     if (a->tracker == "papf") {
       if (a->mode != "track") throw std::invalid_argument("run: --tracker papf needs --mode track");

@@ -380,4 +380,16 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
   return result;
 }
 
+RecognitionModel AdaptRecognitionModel(const RecognitionModel& model, const sq::BodyShape& shape,
+                                       const adapt::TreeAdaptationOptions& options,
+                                       adapt::TreeAdaptationReport* report,
+                                       const adapt::TreeAdaptationProgress& progress) {
+  if (!model.tree) throw std::invalid_argument("AdaptRecognitionModel: the model has no tree");
+  auto tree = std::make_shared<exemplar::ExemplarTree>(
+      exemplar::ExemplarTree::FromData(adapt::AdaptTree(*model.tree, shape, options, report, progress)));
+  RecognitionModel adapted = RecognitionModel::FromTree(std::move(tree), shape);
+  adapted.SetLikelihoods(model.likelihoods);
+  return adapted;
+}
+
 }  // namespace mvpose

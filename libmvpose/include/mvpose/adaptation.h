@@ -66,6 +66,8 @@
 #include "mvpose/sq/pose.h"
 
 #include "mvpose/adapt/shape_adaptation.h"
+#include "mvpose/adapt/tree_adaptation.h"
+#include "mvpose/pipeline.h"
 
 namespace mvpose {
 
@@ -191,5 +193,16 @@ using AdaptProgress = std::function<void(const std::string& stage, int done, int
 // poses (see ExtractPersonTrack) or images.
 AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRecord>& poses,
                               const AdaptOptions& options, const AdaptProgress& progress = {});
+
+// The recognition model of `shape` from `model`, whose tree was built for
+// another shape (step 3 of the three-step procedure, and the on-line
+// adaptation of `mvpose run`): the tree adapted by adapt::AdaptTree
+// (options.method: re-rendered or warped; `report` gets its report), the
+// likelihoods of `model` kept (they were learned with its shape). Throws
+// what AdaptTree throws.
+RecognitionModel AdaptRecognitionModel(const RecognitionModel& model, const sq::BodyShape& shape,
+                                       const adapt::TreeAdaptationOptions& options,
+                                       adapt::TreeAdaptationReport* report = nullptr,
+                                       const adapt::TreeAdaptationProgress& progress = {});
 
 }  // namespace mvpose
