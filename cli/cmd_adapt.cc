@@ -105,9 +105,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     options.select_only = a->select_only;
     options.poses_source = a->poses;
     options.shape.seed = a->seed;
-    options.shape.optimizer = a->optimizer == "lbfgs"     ? adapt::ShapeOptimizer::kLbfgs
-                              : a->optimizer == "simplex" ? adapt::ShapeOptimizer::kSimplex
-                                                          : adapt::ShapeOptimizer::kSmd;
+    options.shape.optimizer = adapt::ParseShapeOptimizer(a->optimizer);
     Progress(dataset.Summary());
     const AdaptResult r = AdaptDatasetShape(dataset, poses, options, [](const std::string& stage, int done, int total) {
       ProgressBar(stage, done, total);

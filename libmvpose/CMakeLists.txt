@@ -24,6 +24,7 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/adaptation.cc
   src/texture_cue.cc
   src/experiment.cc
+  src/adaptation_experiment.cc
   src/synth/subject.cc
   src/synth/textures.cc
   src/synth/environment.cc

@@ -452,6 +452,21 @@ ShapeAdaptationResult Adapt(const sq::BodyShape& initial,
 
 }  // namespace
 
+std::string_view Name(ShapeOptimizer optimizer) {
+  switch (optimizer) {
+    case ShapeOptimizer::kSmd: return "smd";
+    case ShapeOptimizer::kLbfgs: return "lbfgs";
+    case ShapeOptimizer::kSimplex: return "simplex";
+  }
+  return "unknown";
+}
+
+ShapeOptimizer ParseShapeOptimizer(std::string_view text) {
+  for (ShapeOptimizer o : {ShapeOptimizer::kSmd, ShapeOptimizer::kLbfgs, ShapeOptimizer::kSimplex})
+    if (text == Name(o)) return o;
+  throw std::invalid_argument("shape optimiser \"" + std::string(text) + "\": expected smd, lbfgs or simplex");
+}
+
 bool ShapeAdaptationOptions::IsValid(std::string* why) const {
   auto fail = [why](const std::string& msg) {
     if (why != nullptr) *why = msg;

@@ -224,6 +224,26 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
   return result;
 }
 
+PooledEvaluation PoolEvaluations(const std::vector<const EvaluationResult*>& results) {
+  PooledEvaluation p;
+  double sum = 0, sum_sq = 0, turned = 0;
+  for (const EvaluationResult* e : results) {
+    if (e->matched == 0) continue;
+    p.count += e->matched;
+    sum += e->matched * e->mean_cm;
+    sum_sq += e->matched * (e->std_cm * e->std_cm + e->mean_cm * e->mean_cm);
+    turned += e->matched * e->turned_fraction;
+  }
+  if (p.count == 0) {
+    p.mean_cm = p.std_cm = p.turned_fraction = std::numeric_limits<double>::quiet_NaN();
+    return p;
+  }
+  p.mean_cm = sum / p.count;
+  p.std_cm = std::sqrt(std::max(0.0, sum_sq / p.count - p.mean_cm * p.mean_cm));
+  p.turned_fraction = turned / p.count;
+  return p;
+}
+
 EvaluationResult EvaluateDataset(const std::filesystem::path& poses_path,
                                  const std::filesystem::path& dataset_dir,
                                  const EvaluationOptions& options) {

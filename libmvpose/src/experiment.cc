@@ -32,30 +32,26 @@ std::string Fixed(double x, int digits = 1) {
   return b;
 }
 
-// Pooled mean and std over person-frames of several evaluations (each
-// contributes its matched count with its own mean and std).
+// Pooled over the person-frames of several runs.
 TrackingExperimentReport::Pooled Pool(const std::vector<const TrackingExperimentRun*>& runs) {
-  TrackingExperimentReport::Pooled p;
-  double sum = 0, sum_sq = 0, turned = 0;
-  for (const TrackingExperimentRun* r : runs) {
-    const EvaluationResult& e = r->evaluation;
-    if (e.matched == 0) continue;
-    p.count += e.matched;
-    sum += e.matched * e.mean_cm;
-    sum_sq += e.matched * (e.std_cm * e.std_cm + e.mean_cm * e.mean_cm);
-    turned += e.matched * e.turned_fraction;
-  }
-  if (p.count == 0) {
-    p.mean_cm = p.std_cm = p.turned_fraction = kNaN;
-    return p;
-  }
-  p.mean_cm = sum / p.count;
-  p.std_cm = std::sqrt(std::max(0.0, sum_sq / p.count - p.mean_cm * p.mean_cm));
-  p.turned_fraction = turned / p.count;
-  return p;
+  std::vector<const EvaluationResult*> e;
+  for (const TrackingExperimentRun* r : runs) e.push_back(&r->evaluation);
+  return PoolEvaluations(e);
 }
 
 }  // namespace
+
+bool HeldOutScenes::IsValid(std::string* why) const {
+  auto fail = [&](const std::string& m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (datasets.empty() && count < 1) return fail("scenes must be >= 1 without datasets");
+  if (frames < 2) return fail("frames must be >= 2");
+  if (clutter < 0 || clutter > 3) return fail("clutter must be in 0..3");
+  if (threads < 0) return fail("threads must be >= 0");
+  return true;
+}
 
 bool TrackingExperimentOptions::IsValid(std::string* why) const {
   auto fail = [&](const std::string& m) {
@@ -63,11 +59,8 @@ bool TrackingExperimentOptions::IsValid(std::string* why) const {
     return false;
   };
   if (out_dir.empty()) return fail("out_dir is empty");
-  if (datasets.empty() && scenes < 1) return fail("scenes must be >= 1 without datasets");
-  if (frames < 2) return fail("frames must be >= 2");
-  if (clutter < 0 || clutter > 3) return fail("clutter must be in 0..3");
+  if (!held_out.IsValid(why)) return false;
   if (papf_particles < 1) return fail("papf_particles must be >= 1");
-  if (threads < 0) return fail("threads must be >= 0");
   return true;
 }
 
@@ -104,6 +97,53 @@ std::string SceneReuseMismatch(const DatasetInfo& existing, const SynthOptions& 
   return "";
 }
 
+std::vector<HeldOutScene> PrepareHeldOutScenes(const HeldOutScenes& options, const std::filesystem::path& generate_dir,
+                                               const std::function<void(const std::string&)>& progress) {
+  std::string why;
+  if (!options.IsValid(&why)) throw std::invalid_argument("held-out scenes: " + why);
+  auto say = [&](const std::string& s) {
+    if (progress) progress(s);
+  };
+  namespace fs = std::filesystem;
+  std::vector<HeldOutScene> scenes;
+  auto add = [&](const fs::path& dataset, const std::string& motion) {
+    std::string name = dataset.filename().string();
+    if (name.empty()) name = dataset.parent_path().filename().string();
+    scenes.push_back({dataset, std::to_string(scenes.size()) + "-" + name, motion});
+  };
+  for (const fs::path& d : options.datasets) add(d, "given");
+  if (!options.datasets.empty()) return scenes;
+  // Even scenes: procedural motion (turns included); odd: motion capture.
+  const SceneSeries series{.frames = options.frames,
+                           .first_seed = options.first_seed,
+                           .cameras = options.cameras,
+                           .clutter = options.clutter,
+                           .threads = options.threads,
+                           .clips = MocapClips(options.shared_dir),
+                           .clip_stride = 11,
+                           .clip_offset = 3};
+  for (int i = 0; i < options.count; ++i) {
+    const SynthOptions so = series.Scene(i, generate_dir / ("scene" + std::to_string(i)));
+    const std::string motion = so.motion == "procedural" ? so.motion : fs::path(so.motion).filename().string();
+    const std::string tag = "scene " + std::to_string(i + 1) + "/" + std::to_string(options.count) + ": ";
+    if (fs::exists(so.out_dir / "dataset.json") && fs::exists(so.out_dir / "groundtruth.jsonl")) {
+      // A scene of an earlier (interrupted) run in the same folder is
+      // reused if it was generated with the same seed and frame count.
+      const std::string mismatch = SceneReuseMismatch(Dataset::Open(so.out_dir).info(), so);
+      if (!mismatch.empty())
+        throw std::runtime_error(so.out_dir.string() + ": an existing scene, " + mismatch +
+                                 " (remove it or choose another --out)");
+      say(tag + "reusing " + so.out_dir.string());
+    } else {
+      say(tag + "generating " + std::to_string(so.frames) + " frames, seed " + std::to_string(so.seed) + ", motion " +
+          motion);
+      GenerateScene(so);
+    }
+    add(so.out_dir, motion);
+  }
+  return scenes;
+}
+
 TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, const TrackingExperimentOptions& options,
                                                const std::function<void(const std::string&)>& progress) {
   std::string why;
@@ -117,58 +157,24 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
   report.has_papf = options.papf;
 
   // 1. The scenes.
-  std::vector<fs::path> datasets = options.datasets;
-  std::vector<std::string> motions(datasets.size(), "given");
-  if (datasets.empty()) {
-    // Even scenes: procedural motion (turns included); odd: motion capture.
-    const SceneSeries series{.frames = options.frames,
-                             .first_seed = options.first_seed,
-                             .cameras = options.cameras,
-                             .clutter = options.clutter,
-                             .threads = options.threads,
-                             .clips = MocapClips(options.shared_dir),
-                             .clip_stride = 11,
-                             .clip_offset = 3};
-    for (int i = 0; i < options.scenes; ++i) {
-      const SynthOptions so = series.Scene(i, options.out_dir / "scenes" / ("scene" + std::to_string(i)));
-      const std::string motion = so.motion == "procedural" ? so.motion : fs::path(so.motion).filename().string();
-      const bool reuse = fs::exists(so.out_dir / "dataset.json") && fs::exists(so.out_dir / "groundtruth.jsonl");
-      if (reuse) {
-        // A scene of an earlier (interrupted) run in the same folder is
-        // reused if it was generated with the same seed and frame count.
-        const std::string mismatch = SceneReuseMismatch(Dataset::Open(so.out_dir).info(), so);
-        if (!mismatch.empty())
-          throw std::runtime_error(so.out_dir.string() + ": an existing scene, " + mismatch +
-                                   " (remove it or choose another --out)");
-        say("scene " + std::to_string(i + 1) + "/" + std::to_string(options.scenes) + ": reusing " +
-            so.out_dir.string());
-      } else {
-        say("scene " + std::to_string(i + 1) + "/" + std::to_string(options.scenes) + ": generating " +
-            std::to_string(so.frames) + " frames, seed " + std::to_string(so.seed) + ", motion " + motion);
-        GenerateScene(so);
-      }
-      datasets.push_back(so.out_dir);
-      motions.push_back(motion);
-    }
-  }
+  const std::vector<HeldOutScene> scenes = PrepareHeldOutScenes(options.held_out, options.out_dir / "scenes", say);
 
   // 2. Both trackers on every scene.
-  for (std::size_t i = 0; i < datasets.size(); ++i) {
-    const Dataset dataset = Dataset::Open(datasets[i]);
+  for (std::size_t i = 0; i < scenes.size(); ++i) {
+    const Dataset dataset = Dataset::Open(scenes[i].dataset);
     if (!dataset.HasGroundTruth())
-      throw std::runtime_error(datasets[i].string() + ": no groundtruth.jsonl (the experiment needs ground truth)");
+      throw std::runtime_error(scenes[i].dataset.string() +
+                               ": no groundtruth.jsonl (the experiment needs ground truth)");
     const std::vector<FrameRecord> truth = dataset.LoadGroundTruth();
     TrackingExperimentScene scene;
-    scene.name = datasets[i].filename().string();
-    if (scene.name.empty()) scene.name = datasets[i].parent_path().filename().string();
-    scene.name = std::to_string(i) + "-" + scene.name;
-    scene.dataset = datasets[i];
-    scene.motion = motions[i];
+    scene.name = scenes[i].name;
+    scene.dataset = scenes[i].dataset;
+    scene.motion = scenes[i].motion;
     scene.frames = dataset.info().num_frames;
     scene.turn_degrees = HeadingRangeDegrees(truth);
     const fs::path dir = options.out_dir / scene.name;
     fs::create_directories(dir);
-    const std::string tag = "[" + std::to_string(i + 1) + "/" + std::to_string(datasets.size()) + "] ";
+    const std::string tag = "[" + std::to_string(i + 1) + "/" + std::to_string(scenes.size()) + "] ";
 
     RunOptions run;
     run.out = dir / "poses-tracked.jsonl";
@@ -177,7 +183,7 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
     run.mode = RunOptions::Mode::kTrack;
     run.texture = options.texture;
     run.use_true_masks = options.use_true_masks;
-    say(tag + "tracking " + datasets[i].string() + " (" + std::to_string(scene.frames) + " frames)");
+    say(tag + "tracking " + scenes[i].dataset.string() + " (" + std::to_string(scene.frames) + " frames)");
     const auto t0 = std::chrono::steady_clock::now();
     RunDataset(dataset, model, run, [&](int done, int total) {
       if (done == total || done % std::max(1, total / 5) == 0)

@@ -312,7 +312,7 @@ TEST(TrackingExperiment, ComparesTheTrackersOnAGivenSceneAndPoolsTheErrors) {
   testing::TempDir out;
   TrackingExperimentOptions options;
   options.out_dir = out.path() / "experiment";
-  options.datasets = {fx.dataset->dir()};
+  options.held_out.datasets = {fx.dataset->dir()};
   options.config = FastConfig();
   options.use_true_masks = true;
   options.papf_particles = 20;

@@ -97,6 +97,16 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
                           const std::vector<FrameRecord>& ground_truth,
                           const EvaluationOptions& options = {});
 
+// Several evaluations pooled over their matched person-frames: each adds
+// its matched count with its own mean, std and turned fraction. Without
+// any match the mean, std and turned fraction are NaN.
+struct PooledEvaluation {
+  int count = 0;
+  double mean_cm = 0, std_cm = 0;
+  double turned_fraction = 0;
+};
+PooledEvaluation PoolEvaluations(const std::vector<const EvaluationResult*>& results);
+
 // Reads `poses_path` (poses.jsonl) and the ground truth of the dataset at
 // `dataset_dir` (which must have groundtruth.jsonl) and evaluates them.
 EvaluationResult EvaluateDataset(const std::filesystem::path& poses_path,

@@ -19,12 +19,13 @@
 
 namespace mvpose {
 
-struct TrackingExperimentOptions {
-  std::filesystem::path out_dir;
-  // Held-out datasets with ground truth; empty = generated into
-  // out_dir/scenes (seeds first_seed.., never those of tree training).
+// The held-out scenes of an experiment (`mvpose experiment ...`): given
+// datasets with ground truth, or `count` generated ones.
+struct HeldOutScenes {
+  // Held-out datasets with ground truth; empty = `count` scenes generated
+  // into a folder (seeds first_seed.., never those of tree training).
   std::vector<std::filesystem::path> datasets;
-  int scenes = 6;
+  int count = 6;
   int frames = 100;
   std::uint32_t first_seed = 91001;
   int clutter = 2;
@@ -32,12 +33,34 @@ struct TrackingExperimentOptions {
   // <shared_dir>/data/mocap/*.bvh: generated scenes alternate procedural
   // motion (walking, turns, gestures) and these clips; none = procedural.
   std::filesystem::path shared_dir;
+  int threads = 0;  // scene generation (0 = all cores)
+
+  bool IsValid(std::string* why = nullptr) const;
+};
+
+struct HeldOutScene {
+  std::filesystem::path dataset;
+  std::string name;    // "<i>-<folder name>": the experiment's output folder of the scene
+  std::string motion;  // "procedural", the clip's file name, or "given"
+};
+
+// The scenes of `scenes`: the given datasets, or the generated ones in
+// <generate_dir>/scene<i>, generated unless a scene generated with the
+// same seed and frame count is there already (SceneReuseMismatch; another
+// one is refused with std::runtime_error). `progress` gets one line per
+// scene.
+std::vector<HeldOutScene> PrepareHeldOutScenes(const HeldOutScenes& scenes, const std::filesystem::path& generate_dir,
+                                               const std::function<void(const std::string&)>& progress = {});
+
+struct TrackingExperimentOptions {
+  std::filesystem::path out_dir;
+  // Generated into out_dir/scenes.
+  HeldOutScenes held_out;
   // Recognition configuration of both trackers (RunDataset, RunPapf).
   PipelineConfig config;
   bool texture = true;
   bool papf = true;
   int papf_particles = 200;
-  int threads = 0;  // scene generation (0 = all cores)
   bool use_true_masks = false;  // diagnostics: the datasets' masks instead of background subtraction
 
   bool IsValid(std::string* why = nullptr) const;
@@ -64,11 +87,8 @@ struct TrackingExperimentScene {
 struct TrackingExperimentReport {
   std::vector<TrackingExperimentScene> scenes;
   // Pooled over the person-frames of all scenes: mean and std (cm).
-  struct Pooled {
-    int count = 0;
-    double mean_cm = 0, std_cm = 0;  // NaN without matches
-    double turned_fraction = 0;
-  } detections, predictions, papf;
+  using Pooled = PooledEvaluation;
+  Pooled detections, predictions, papf;
   bool has_papf = false;
   std::vector<std::filesystem::path> written_files;
 

@@ -58,6 +58,7 @@
 #include <cstdint>
 #include <numbers>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -71,6 +72,12 @@
 namespace mvpose::adapt {
 
 enum class ShapeOptimizer { kSmd, kLbfgs, kSimplex };
+
+// "smd", "lbfgs", "simplex".
+std::string_view Name(ShapeOptimizer optimizer);
+// The inverse of Name(); throws std::invalid_argument naming the text and
+// the accepted names.
+ShapeOptimizer ParseShapeOptimizer(std::string_view text);
 
 struct ShapeAdaptationOptions {
   ShapeOptimizer optimizer = ShapeOptimizer::kSmd;
