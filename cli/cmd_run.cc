@@ -45,6 +45,7 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     bool print_config = false;
     std::string masks_out;
     std::vector<int> stage_k;
+    OnlineAdaptationOptions online;
   };
   auto a = std::make_shared<Args>();
   CLI::App* cmd = app.add_subcommand(
@@ -101,6 +102,18 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
   cmd->add_option("--stage-report", a->stage_k,
                   "With ground truth: print the error of the best among the top K after each stage, for these K "
                   "(e.g. --stage-report 1 10 50)");
+  cmd->add_flag("--online-adapt", a->online.enabled,
+                "Adapt the body shape while running (docs/adaptation.md §7): every --online-every frames from "
+                "frame --online-start on, select F frames among those recovered so far and, when the selection "
+                "changed, fit the shape to them and go on with the tree re-rendered for it (one person)");
+  cmd->add_option("--online-start", a->online.start, "On-line adaptation: first check after this many frames")
+      ->capture_default_str();
+  cmd->add_option("--online-every", a->online.every, "On-line adaptation: frames between checks")
+      ->capture_default_str();
+  cmd->add_option("--online-frames", a->online.frames, "On-line adaptation: F, the frames to select")
+      ->capture_default_str();
+  cmd->add_option("--online-shape-out", a->online.shape_out,
+                  "On-line adaptation: write the shape in use at the end to this JSON file");
   cmd->add_flag("--print-config", a->print_config, "Print the configuration (every key with its value) and exit");
   *run = [a]() {
     PipelineConfig config = LoadPipelineConfig(a->config, a->set);
@@ -168,6 +181,9 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     options.use_true_masks = a->true_masks;
     options.masks_out = a->masks_out;
     options.stage_report_k = a->stage_k;
+    options.online_adaptation = a->online;
+    if (!a->online.enabled && !a->online.shape_out.empty())
+      throw std::invalid_argument("run: --online-shape-out needs --online-adapt");
     const RunSummary summary =
         RunDataset(dataset, model, options, [](int done, int total) { ProgressBar("frames", done, total); });
     Progress("wrote " + a->out + " (" + std::to_string(summary.people_records) + " person records in " +
@@ -178,6 +194,8 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     }
     if (a->timing) std::cout << summary.seconds.ToTable(summary.frames);
     if (!a->stage_k.empty()) std::cout << summary.stages.ToTable();
+    if (!summary.adaptations.empty()) std::cout << OnlineAdaptationTable(summary.adaptations);
+    if (!a->online.shape_out.empty()) Progress("wrote the adapted shape to " + a->online.shape_out.string());
     return 0;
   };
   return cmd;

@@ -28,9 +28,11 @@ constexpr int kP = sq::SuperquadricParams::kNumParams;
 constexpr int kPoseDim = sq::kFullBodyPoseDim;
 
 // The hard box inside which a shape vector is a valid body
-// (sq::SuperquadricParams::IsValid) with some margin.
+// (sq::SuperquadricParams::IsValid) with some margin. Squareness stays in
+// the method's (0, 1] (method/superquadric.md), the range the shape file
+// format accepts, so that every adapted shape can be written and read.
 constexpr double kMinExtent = 0.005, kMaxExtent = 1.0;
-constexpr double kMinSquareness = 0.05, kMaxSquareness = 1.9;
+constexpr double kMinSquareness = 0.05, kMaxSquareness = 1.0;
 constexpr double kMaxTaper = 0.95;
 
 void HardShapeBox(int i, double* lo, double* hi) {

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <set>
 #include <stdexcept>
 
@@ -360,7 +361,8 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
   result.poses = result.initial_poses;
 
   t0 = Clock::now();
-  if (!options.select_only) {
+  const bool unchanged = !options.unchanged_selection.empty() && result.selected_frames == options.unchanged_selection;
+  if (!options.select_only && !unchanged) {
     report("shape adaptation", 0, 1);
     const adapt::ShapeAdaptationResult fit = adapt::AdaptShape(options.initial_shape, selected, options.shape);
     result.shape = fit.shape;
@@ -378,6 +380,33 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
     result.vertex_error_after_cm = 100 * sq::ModelVertexError(result.shape, *truth);
   }
   return result;
+}
+
+std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records, double* share) {
+  std::map<int, int> count;
+  int total = 0;
+  for (const FrameRecord& r : records)
+    for (const PersonRecord& p : r.people) {
+      ++count[p.id];
+      ++total;
+    }
+  int dominant = -1;
+  for (const auto& [id, n] : count)
+    if (dominant < 0 || n > count[dominant]) dominant = id;
+  if (share) *share = total > 0 ? static_cast<double>(count[dominant]) / total : 0.0;
+  std::vector<FrameRecord> out;
+  for (const FrameRecord& r : records) {
+    if (r.people.empty()) continue;
+    const PersonRecord* best = &r.people.front();
+    for (const PersonRecord& p : r.people)
+      if (p.id == dominant || (best->id != dominant && count[p.id] > count[best->id])) best = &p;
+    FrameRecord one;
+    one.frame = r.frame;
+    one.people.push_back(*best);
+    one.people.back().id = 0;
+    out.push_back(std::move(one));
+  }
+  return out;
 }
 
 RecognitionModel AdaptRecognitionModel(const RecognitionModel& model, const sq::BodyShape& shape,

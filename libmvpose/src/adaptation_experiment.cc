@@ -47,28 +47,6 @@ std::vector<FrameRecord> FramesOf(const std::vector<FrameRecord>& records, const
   return out;
 }
 
-// One person per frame with id 0: the scene has one subject, and the
-// tracker's id changes when it loses the person for a frame. Where a
-// frame has several people, the one whose id occurs most often is kept.
-std::vector<FrameRecord> OnePerson(const std::vector<FrameRecord>& records) {
-  std::map<int, int> count;
-  for (const FrameRecord& r : records)
-    for (const PersonRecord& p : r.people) ++count[p.id];
-  std::vector<FrameRecord> out;
-  for (const FrameRecord& r : records) {
-    if (r.people.empty()) continue;
-    const PersonRecord* best = &r.people.front();
-    for (const PersonRecord& p : r.people)
-      if (count[p.id] > count[best->id]) best = &p;
-    FrameRecord one;
-    one.frame = r.frame;
-    one.people.push_back(*best);
-    one.people.back().id = 0;
-    out.push_back(std::move(one));
-  }
-  return out;
-}
-
 std::string FileLabel(const std::string& label) {
   std::string s;
   for (char c : label) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-') ? c : '_';
@@ -181,7 +159,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       report.written_files.push_back(generic_file);
     }
     const std::vector<FrameRecord> train_poses =
-        OnePerson(FramesIn(ReadFrameRecords(generic_file), scene.train_first, scene.train_end));
+        DominantPersonRecords(FramesIn(ReadFrameRecords(generic_file), scene.train_first, scene.train_end));
     const std::vector<FrameRecord> train_truth = FramesIn(truth, scene.train_first, scene.train_end);
     scene.generic_train = Evaluate(train_poses, train_truth);
     if (train_poses.size() < 2)
@@ -216,9 +194,9 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       s.selection_seconds = r.frames_seconds + r.selection_seconds;
       s.adaptation_seconds = r.adaptation_seconds;
       s.shape = r.shape;
-      const fs::path file = dir / ("shape-" + FileLabel(label) + ".json");
-      sq::WriteBodyShape(file, r.shape);
-      report.written_files.push_back(file);
+      s.file = dir / ("shape-" + FileLabel(label) + ".json");
+      sq::WriteBodyShape(s.file, r.shape);
+      report.written_files.push_back(s.file);
       say(tag + "  " + label + ": vertex error " + Fixed(scene.generic_vertex_error_cm, 2) + " -> " +
           Fixed(s.vertex_error_cm, 2) + " cm, input pose error " + Fixed(s.input.mean_cm) + " cm");
       scene.shapes.push_back(std::move(s));
@@ -280,6 +258,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
         RunDataset(dataset, adapted ? *adapted : generic, run, frames_progress);
         rec.seconds = SecondsSince(t0);
         rec.evaluation = Evaluate(ReadFrameRecords(run.out), test_truth);
+        rec.file = run.out;
         report.written_files.push_back(run.out);
         say(tag + "  " + label + ": " + Cell(rec.evaluation));
         scene.recoveries.push_back(std::move(rec));

@@ -16,6 +16,7 @@
 
 #include "mvpose/adapt/contour_objective.h"
 #include "mvpose/adapt/local_optimizer.h"
+#include "mvpose/adaptation.h"
 #include "mvpose/atomic_file.h"
 #include "mvpose/overlay.h"
 #include "mvpose/plot.h"
@@ -295,6 +296,7 @@ StageTimings& StageTimings::operator+=(const StageTimings& o) {
   rendering += o.rendering;
   optimisation += o.optimisation;
   tracking += o.tracking;
+  adaptation += o.adaptation;
   total += o.total;
   return *this;
 }
@@ -316,6 +318,7 @@ std::string StageTimings::ToTable(int frames) const {
   row("rendering-based verification (3.5.2)", rendering);
   row("local optimisation (3.5.3)", optimisation);
   if (tracking > 0) row("tracking: predictions + List Viterbi (4)", tracking);
+  if (adaptation > 0) row("on-line model adaptation (5.2)", adaptation);
   row("total", total);
   return s.str();
 }
@@ -324,26 +327,41 @@ std::string StageTimings::ToTable(int frames) const {
 
 struct Recogniser::Optimiser {
   std::unique_ptr<adapt::LocalOptimizer> optimizer;
+  // The optimiser of `shape` (none when local optimisation is off).
+  void Reset(const PipelineConfig& config, const sq::BodyShape& shape) {
+    optimizer.reset();
+    if (!config.optimise) return;
+    adapt::LocalOptimizerOptions lo;
+    lo.penalty_weight = config.optimise_penalty_weight;
+    lo.smd.max_iterations = config.optimise_iterations;
+    optimizer = std::make_unique<adapt::LocalOptimizer>(shape, lo);
+  }
 };
 
 Recogniser::Recogniser(const RecognitionModel& model, const Calibration& calibration, PipelineConfig config)
-    : model_(model), calibration_(calibration), config_(std::move(config)) {
-  config_.preprocess.exemplar_pixels_per_metre = model_.build.view.pixels_per_metre;
-  config_.features.orientation_bins = model_.build.view.orientation_bins;
+    : model_(&model), calibration_(calibration), config_(std::move(config)) {
+  config_.preprocess.exemplar_pixels_per_metre = model_->build.view.pixels_per_metre;
+  config_.features.orientation_bins = model_->build.view.orientation_bins;
   preprocessor_ = std::make_unique<Preprocessor>(calibration_.cameras, config_.preprocess);
   generator_ = std::make_unique<ExemplarHypothesisGenerator>(config_.generator);
   exemplar_verifier_ = std::make_unique<ExemplarVerifier>(config_.exemplar_verifier);
-  render_ = std::make_unique<RenderVerifier>(config_.render_verifier, model_.shape);
+  render_ = std::make_unique<RenderVerifier>(config_.render_verifier, model_->shape);
   optimiser_ = std::make_unique<Optimiser>();
-  if (config_.optimise) {
-    adapt::LocalOptimizerOptions lo;
-    lo.penalty_weight = config_.optimise_penalty_weight;
-    lo.smd.max_iterations = config_.optimise_iterations;
-    optimiser_->optimizer = std::make_unique<adapt::LocalOptimizer>(model_.shape, lo);
-  }
+  optimiser_->Reset(config_, model_->shape);
 }
 
 Recogniser::~Recogniser() = default;
+
+void Recogniser::SetModel(const RecognitionModel& model) {
+  if (model.build.view.pixels_per_metre != model_->build.view.pixels_per_metre ||
+      model.build.view.orientation_bins != model_->build.view.orientation_bins)
+    throw std::invalid_argument(
+        "Recogniser::SetModel: the new tree has another exemplar scale or orientation binning than the current "
+        "one (the pre-processing is set up for the current tree)");
+  model_ = &model;
+  render_->SetShape(model.shape);
+  optimiser_->Reset(config_, model.shape);
+}
 
 void Recogniser::Bootstrap(const FrameImageLoader& load, int first_frame, int num_frames) {
   preprocessor_->Bootstrap(load, first_frame, num_frames);
@@ -380,15 +398,15 @@ PersonFrame Recogniser::MakePersonFrame(int frame, std::vector<PersonView> views
   PersonFrame f;
   f.frame = frame;
   f.views = std::move(views);
-  f.shape = &model_.shape;
-  f.tree = model_.tree.get();
-  f.pose_space = model_.pose_space.get();
-  f.leaf_dts = model_.leaf_dts.get();
-  f.match_likelihoods = model_.match ? &*model_.match : nullptr;
-  f.selection_likelihoods = model_.selection ? &*model_.selection : nullptr;
-  f.render_likelihoods = model_.has_render_classes ? &model_.likelihoods : nullptr;
-  f.render_ratio = model_.has_render_classes ? &model_.render_ratio : nullptr;
-  f.render_prior_target = model_.render_prior_target;
+  f.shape = &model_->shape;
+  f.tree = model_->tree.get();
+  f.pose_space = model_->pose_space.get();
+  f.leaf_dts = model_->leaf_dts.get();
+  f.match_likelihoods = model_->match ? &*model_->match : nullptr;
+  f.selection_likelihoods = model_->selection ? &*model_->selection : nullptr;
+  f.render_likelihoods = model_->has_render_classes ? &model_->likelihoods : nullptr;
+  f.render_ratio = model_->has_render_classes ? &model_->render_ratio : nullptr;
+  f.render_prior_target = model_->render_prior_target;
   f.foot_point = blob.foot_point;
   f.torso_cut_height = config_.preprocess.blobs.torso_cut_height;
   return f;
@@ -620,6 +638,37 @@ std::string StageReport::ToTable() const {
   return o.str();
 }
 
+std::string OnlineAdaptationTable(const std::vector<OnlineAdaptationStep>& steps) {
+  std::ostringstream s;
+  s << "on-line adaptation (" << steps.size() << " checks):\n";
+  for (const OnlineAdaptationStep& a : steps) {
+    char b[64];
+    std::snprintf(b, sizeof b, "  after frame %d (%.1f s): ", a.frame, a.seconds);
+    s << b << (a.adapted ? "adapted on frames" : a.note.c_str());
+    if (a.adapted)
+      for (int f : a.selected_frames) s << " " << f;
+    if (a.vertex_error_cm) {
+      std::snprintf(b, sizeof b, "; model vertex error to the subject %.2f cm", *a.vertex_error_cm);
+      s << b;
+    }
+    s << "\n";
+  }
+  return s.str();
+}
+
+bool OnlineAdaptationOptions::IsValid(std::string* why) const {
+  auto fail = [&](const std::string& m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (start < 2) return fail("start must be >= 2, got " + std::to_string(start));
+  if (every < 1) return fail("every must be >= 1, got " + std::to_string(every));
+  if (frames < 1) return fail("frames must be >= 1, got " + std::to_string(frames));
+  if (max_candidate_frames < 0) return fail("max_candidate_frames must be >= 0");
+  if (!(min_person_share >= 0 && min_person_share <= 1)) return fail("min_person_share must be in [0, 1]");
+  return true;
+}
+
 std::string RunSummary::ToString() const {
   std::ostringstream s;
   s << frames << " frames, " << people_records << " person records\n" << seconds.ToTable(frames);
@@ -629,13 +678,14 @@ std::string RunSummary::ToString() const {
     if (frames_without_person > static_cast<int>(notes.size())) s << "\n  ...";
     s << "\n";
   }
+  if (!adaptations.empty()) s << OnlineAdaptationTable(adaptations);
   return s.str();
 }
 
 namespace {
 
 // One tracked person: a SequenceTracker and the blob it follows.
-struct PersonTrack {
+struct TrackedPerson {
   int id = 0;
   std::unique_ptr<SequenceTracker> tracker;
   std::unique_ptr<SequenceTracker> detections_only;  // RunOptions::detections_only_out
@@ -670,6 +720,7 @@ class RecordSink {
     if (!path_.empty()) WriteFrameRecords(path_, records_);
   }
   bool enabled() const { return !path_.empty(); }
+  const std::vector<FrameRecord>& records() const { return records_; }
 
  private:
   std::filesystem::path path_;
@@ -684,16 +735,87 @@ void PutDelayed(const TrackerOutput& out, int id, int frame, const sq::BodyShape
     sink->Put(out.delayed->first, ToRecord(id, shape, {out.delayed->second}, 0));
 }
 
+// The on-line shape adaptation of a run (OnlineAdaptationOptions).
+class OnlineAdapter {
+ public:
+  OnlineAdapter(const Dataset& dataset, const RecognitionModel& base, const OnlineAdaptationOptions& options,
+                bool use_true_masks)
+      : dataset_(dataset), base_(base), options_(options), use_true_masks_(use_true_masks),
+        subject_(SubjectShapeOfPerson(dataset, 0)) {}
+
+  bool Due(int frames_done) const {
+    return frames_done >= options_.start && (frames_done - options_.start) % options_.every == 0;
+  }
+
+  // Selects frames among `records` and adapts when the selection changed:
+  // the model to recognise with from now on, or null (no change). Fills
+  // *step (except frame and seconds).
+  const RecognitionModel* Step(const std::vector<FrameRecord>& records, OnlineAdaptationStep* step) {
+    const RecognitionModel* result = nullptr;
+    double share = 0;
+    const std::vector<FrameRecord> person = DominantPersonRecords(records, &share);
+    if (static_cast<int>(person.size()) < std::min(options_.frames, 2)) {
+      step->note = "too few frames with the person (" + std::to_string(person.size()) + ")";
+    } else if (share < options_.min_person_share) {
+      char b[96];
+      std::snprintf(b, sizeof b, "the most frequent person has %.0f %% of the records (several people?)", 100 * share);
+      step->note = b;
+    } else {
+      AdaptOptions ao;
+      ao.initial_shape = base_.shape;
+      ao.person_id = 0;
+      ao.max_candidate_frames = options_.max_candidate_frames;
+      ao.frames.use_true_masks = use_true_masks_;
+      ao.selection.method = options_.selection;
+      ao.selection.num_frames = options_.frames;
+      ao.selection.seed = options_.seed;
+      ao.shape.seed = options_.seed;
+      ao.unchanged_selection = selection_;
+      ao.poses_source = "the frames recovered so far";
+      const AdaptResult r = AdaptDatasetShape(dataset_, person, ao);
+      step->selected_frames = r.selected_frames;
+      if (!r.adapted) {
+        step->note = "the selection did not change";
+      } else {
+        adapt::TreeAdaptationOptions tree_options;
+        tree_options.method = adapt::TreeAdaptationOptions::Method::kRerender;
+        tree_options.check_nodes = 0;
+        previous_ = std::move(current_);
+        current_ = std::make_unique<RecognitionModel>(AdaptRecognitionModel(base_, r.shape, tree_options));
+        selection_ = r.selected_frames;
+        step->adapted = true;
+        result = current_.get();
+      }
+    }
+    const sq::BodyShape& in_use = current_ ? current_->shape : base_.shape;
+    if (subject_) step->vertex_error_cm = 100 * sq::ModelVertexError(in_use, *subject_);
+    return result;
+  }
+
+  const sq::BodyShape* adapted_shape() const { return current_ ? &current_->shape : nullptr; }
+
+ private:
+  const Dataset& dataset_;
+  const RecognitionModel& base_;
+  OnlineAdaptationOptions options_;
+  bool use_true_masks_;
+  std::optional<sq::BodyShape> subject_;
+  std::vector<int> selection_;
+  // The model in use, and the one before it (alive until the recogniser
+  // has switched).
+  std::unique_ptr<RecognitionModel> current_, previous_;
+};
+
 // Blob b of this frame -> its track: the nearest track (foot points on the
 // ground) seen in the previous frame within `radius`, each track used once
 // (greedy by distance); otherwise a new track.
 std::vector<int> AssignTracks(const std::vector<Eigen::Vector3d>& feet, int frame, double radius,
-                              std::vector<PersonTrack>* tracks, const sq::BodyShape& shape,
+                              std::vector<TrackedPerson>* tracks, const sq::BodyShape& shape,
                               const TrackerOptions& options, bool with_detections_only) {
   std::vector<std::tuple<double, int, int>> pairs;
   for (std::size_t b = 0; b < feet.size(); ++b)
     for (std::size_t t = 0; t < tracks->size(); ++t) {
-      const PersonTrack& tr = (*tracks)[t];
+      const TrackedPerson& tr = (*tracks)[t];
       if (tr.last_frame != frame - 1) continue;
       const double d = (tr.foot.head<2>() - feet[b].head<2>()).norm();
       if (d < radius) pairs.emplace_back(d, static_cast<int>(b), static_cast<int>(t));
@@ -708,9 +830,9 @@ std::vector<int> AssignTracks(const std::vector<Eigen::Vector3d>& feet, int fram
   }
   for (std::size_t b = 0; b < feet.size(); ++b) {
     if (of_blob[b] >= 0) continue;
-    PersonTrack tr;
+    TrackedPerson tr;
     tr.id = 0;
-    for (const PersonTrack& o : *tracks) tr.id = std::max(tr.id, o.id + 1);
+    for (const TrackedPerson& o : *tracks) tr.id = std::max(tr.id, o.id + 1);
     tr.tracker = std::make_unique<SequenceTracker>(shape, options);
     if (with_detections_only) {
       TrackerOptions det = options;
@@ -757,6 +879,11 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
     std::string why;
     if (!tracker_options.IsValid(&why)) throw std::invalid_argument("RunDataset: tracker options: " + why);
   }
+  const OnlineAdaptationOptions& online_options = options.online_adaptation;
+  if (online_options.enabled) {
+    std::string why;
+    if (!online_options.IsValid(&why)) throw std::invalid_argument("RunDataset: on-line adaptation: " + why);
+  }
   PipelineConfig config = options.config;
   const bool use_texture = options.texture && model.has_texture_classes;
   if (use_texture) config.preprocess.keep_colour_crop = true;
@@ -774,10 +901,13 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
   summary.stages.k = options.stage_report_k;
   std::vector<FrameRecord> gt;
   if (!options.stage_report_k.empty()) gt = dataset.LoadGroundTruth();
+  std::optional<OnlineAdapter> online;
+  if (online_options.enabled) online.emplace(dataset, model, online_options, options.use_true_masks);
+  const RecognitionModel* active = &model;  // the model in use (on-line adaptation replaces it)
   RecordSink sink(options.out);
   const bool det_only = track && !options.detections_only_out.empty();
   RecordSink det_sink(det_only ? options.detections_only_out : std::filesystem::path());
-  std::vector<PersonTrack> tracks;
+  std::vector<TrackedPerson> tracks;
   const int total = last_excl - first;
   for (int f = first; f < last_excl; ++f) {
     const std::vector<cv::Mat> images = load(f);
@@ -818,11 +948,11 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
     if (track) {
       std::vector<Eigen::Vector3d> feet;
       for (const PersonBlob& b : pre.blobs) feet.push_back(b.foot_point);
-      track_of_blob = AssignTracks(feet, f, 0.75, &tracks, model.shape, tracker_options, det_only);
+      track_of_blob = AssignTracks(feet, f, 0.75, &tracks, active->shape, tracker_options, det_only);
       hook = [&](const PersonFrame& frame, PersonResult* result) {
         const int blob = result->blob_index;
         const int person = blob;  // the observer's person index (as in RecognisePerson)
-        PersonTrack& tr = tracks[track_of_blob[blob]];
+        TrackedPerson& tr = tracks[track_of_blob[blob]];
         std::vector<Hypothesis> predicted;
         if (tr.last_frame == f - 1 && !tr.predictions.empty()) predicted = rec.VerifyPoses(frame, tr.predictions);
         if (observer && !predicted.empty()) observer("predictions", person, predicted);
@@ -854,7 +984,7 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
       if (!person) continue;
       const PersonRecord* best = NearestTruth(*truth, person->blob.foot_point);
       if (!best) continue;
-      summary.stages.Add(stage_lists[i].first, stage_lists[i].second, model.shape,
+      summary.stages.Add(stage_lists[i].first, stage_lists[i].second, active->shape,
                          sq::UpperBodyPose(best->full_pose.vector().head<sq::kUpperBodyPoseDim>()));
     }
     FrameRecord record, det_record;
@@ -866,9 +996,9 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
         const int blob = fr.people[p].blob_index;
         id = tracks[track_of_blob[blob]].id;
         if (det_only && det_outputs[blob].has_pose)
-          det_record.people.push_back(ToRecord(id, model.shape, det_outputs[blob].ranked, options.candidates));
+          det_record.people.push_back(ToRecord(id, active->shape, det_outputs[blob].ranked, options.candidates));
       }
-      record.people.push_back(ToRecord(id, model.shape, fr.people[p].ranked, options.candidates));
+      record.people.push_back(ToRecord(id, active->shape, fr.people[p].ranked, options.candidates));
     }
     summary.people_records += static_cast<int>(record.people.size());
     sink.Add(std::move(record));
@@ -877,8 +1007,8 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
       for (std::size_t b = 0; b < pre_blob_count; ++b) {
         if (track_of_blob.empty() || track_of_blob[b] < 0) continue;
         const int id = tracks[track_of_blob[b]].id;
-        PutDelayed(outputs[b], id, f, model.shape, &sink);
-        if (det_only) PutDelayed(det_outputs[b], id, f, model.shape, &det_sink);
+        PutDelayed(outputs[b], id, f, active->shape, &sink);
+        if (det_only) PutDelayed(det_outputs[b], id, f, active->shape, &det_sink);
       }
     }
     summary.seconds += fr.seconds;
@@ -887,20 +1017,40 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
     // the frames done.
     sink.Write();
     det_sink.Write();
+    if (online && online->Due(f - first + 1)) {
+      OnlineAdaptationStep step;
+      step.frame = f;
+      const auto t0 = std::chrono::steady_clock::now();
+      if (const RecognitionModel* next = online->Step(sink.records(), &step)) {
+        rec.SetModel(*next);
+        for (TrackedPerson& tr : tracks) {
+          tr.tracker->SetShape(next->shape);
+          if (tr.detections_only) tr.detections_only->SetShape(next->shape);
+        }
+        if (texture) texture->SetShape(next->shape);
+        active = next;
+      }
+      step.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      summary.seconds.adaptation += step.seconds;
+      summary.seconds.total += step.seconds;
+      summary.adaptations.push_back(std::move(step));
+    }
     if (progress) progress(f - first + 1, total);
   }
   if (track && options.delayed_output) {
     // The last frames: the final back-tracked path of every live track.
-    for (const PersonTrack& tr : tracks) {
+    for (const TrackedPerson& tr : tracks) {
       for (const auto& [frame, state] : tr.tracker->BestPath())
-        sink.Put(frame, ToRecord(tr.id, model.shape, {state}, 0));
+        sink.Put(frame, ToRecord(tr.id, active->shape, {state}, 0));
       if (tr.detections_only)
         for (const auto& [frame, state] : tr.detections_only->BestPath())
-          det_sink.Put(frame, ToRecord(tr.id, model.shape, {state}, 0));
+          det_sink.Put(frame, ToRecord(tr.id, active->shape, {state}, 0));
     }
     sink.Write();
     det_sink.Write();
   }
+  summary.final_shape = active->shape;
+  if (online && !online_options.shape_out.empty()) sq::WriteBodyShape(online_options.shape_out, active->shape);
   return summary;
 }
 

@@ -63,6 +63,10 @@ std::vector<exemplar::EdgePoint> RenderOutline(const sq::Raycaster::Scene& scene
 
 RenderVerifier::RenderVerifier(RenderVerifierOptions options, const sq::BodyShape& shape)
     : options_(options) {
+  SetShape(shape);
+}
+
+void RenderVerifier::SetShape(const sq::BodyShape& shape) {
   sq::RaycasterOptions ro;
   ro.mesh_spacing = options_.mesh_spacing;
   raycaster_ = std::make_unique<sq::Raycaster>(shape, ro);

@@ -268,6 +268,13 @@ void TextureCue::Reset() {
   impl_->learn_calls = 0;
 }
 
+void TextureCue::SetShape(const sq::BodyShape& shape) {
+  std::string why;
+  if (!shape.IsValid(&why)) throw std::invalid_argument("TextureCue::SetShape: shape: " + why);
+  impl_->surface = std::make_shared<const adapt::TextureSurface>(shape, impl_->options.surface);
+  impl_->samplers.clear();  // each sampler holds the surface it was made with
+}
+
 const TextureCueOptions& TextureCue::options() const { return impl_->options; }
 
 const adapt::TextureModel& TextureCue::model() const {

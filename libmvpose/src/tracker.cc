@@ -84,6 +84,12 @@ void SequenceTracker::Reset() {
   last_frame_ = -1;
 }
 
+void SequenceTracker::SetShape(const sq::BodyShape& shape) {
+  std::string why;
+  if (!shape.IsValid(&why)) throw std::invalid_argument("SequenceTracker::SetShape: invalid body shape: " + why);
+  shape_ = shape;
+}
+
 const SequenceTracker::FrameStates& SequenceTracker::StoredFrame(int viterbi_frame) const {
   assert(viterbi_frame >= 0 && viterbi_frame <= viterbi_.current_frame() &&
          viterbi_frame > viterbi_.current_frame() - options_.window);

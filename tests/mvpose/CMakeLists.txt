@@ -1,7 +1,7 @@
 # Suites that build a tiny tree or a synthetic scene once per binary: one
 # ctest test per binary.
-set(MVPOSE_MVPOSE_WHOLE_TESTS cascade papf adaptation texture_cue)
-foreach(name atomic_file demo records calibration dataset dataset_import evaluation overlay synth preprocess carving background config cascade pipeline training tracker papf adaptation texture_cue)
+set(MVPOSE_MVPOSE_WHOLE_TESTS cascade papf adaptation texture_cue online_adaptation)
+foreach(name atomic_file demo records calibration dataset dataset_import evaluation overlay synth preprocess carving background config cascade pipeline training tracker papf adaptation texture_cue online_adaptation)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.cc)
     set(whole "")
     if(name IN_LIST MVPOSE_MVPOSE_WHOLE_TESTS)

@@ -13,6 +13,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "../test_utils.h"
+#include "tiny_fixture.h"
 #include "mvpose/cascade.h"
 #include "mvpose/dataset.h"
 #include "mvpose/exemplar/exemplar_renderer.h"
@@ -26,38 +27,10 @@
 namespace mvpose {
 namespace {
 
-struct Fixture {
-  sq::BodyShape shape = sq::BodyShape::Generic();
-  std::unique_ptr<testing::TempDir> dir;
-  std::unique_ptr<Dataset> dataset;
-  std::unique_ptr<RecognitionModel> model;
-  std::vector<FrameRecord> truth;
-};
+using testfx::Clean;
+using testfx::FastConfig;
+using testfx::Fixture;
 
-// Built once per binary (the tree is the expensive part); removed at exit.
-const Fixture& Clean() {
-  static const std::unique_ptr<Fixture> fx = [] {
-    auto f = std::make_unique<Fixture>();
-    f->dir = std::make_unique<testing::TempDir>();
-    SynthOptions so;
-    so.out_dir = f->dir->path() / "scene";
-    so.frames = 4;
-    so.seed = 5;
-    so.clutter = 0;
-    so.noise_sigma = 0;
-    so.blur_sigma = 0;
-    so.shape_spread_cm = 0;  // the subject is the generic model
-    so.background_frames = 0;
-    GenerateScene(so);
-    f->dataset = std::make_unique<Dataset>(Dataset::Open(so.out_dir));
-    f->truth = f->dataset->LoadGroundTruth();
-    auto tree = std::make_shared<exemplar::ExemplarTree>(exemplar::ExemplarTree::FromData(
-        exemplar::BuildTree(f->shape, exemplar::TreeBuildOptions::Preset("tiny"))));
-    f->model = std::make_unique<RecognitionModel>(RecognitionModel::FromTree(tree, f->shape));
-    return f;
-  }();
-  return *fx;
-}
 
 struct PreparedFrame {
   std::unique_ptr<Recogniser> rec;
@@ -154,17 +127,6 @@ namespace mvpose {
 namespace {
 
 // A fast configuration for the end-to-end runs (fewer hypotheses per stage).
-PipelineConfig FastConfig() {
-  PipelineConfig c;
-  c.Set("select.max_candidates", "3000");
-  c.Set("verify_exemplar.max_keep", "400");
-  c.Set("verify_render.max_keep", "200");
-  c.Set("optimise.top", "10");
-  c.Set("tracker.predictions", "40");
-  c.Set("tracker.trajectories", "50");
-  c.Set("tracker.delay", "2");
-  return c;
-}
 
 TEST(Cascade, MonotoneLikelihoodNeverPenalisesABetterFit) {
   exemplar::DensitySet set;

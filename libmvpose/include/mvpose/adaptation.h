@@ -144,6 +144,13 @@ struct PersonTrack {
 PersonTrack ExtractPersonTrack(const Dataset& dataset, const std::vector<FrameRecord>& poses, int person_id,
                                const sq::BodyShape& shape, const std::string& source = "poses");
 
+// One person per frame, with id 0: the person whose id occurs in most
+// records (where a frame has several people), in every frame that has
+// one. For one subject whose tracker id changed when it was lost for a
+// frame. *share (if given) = the fraction of all person records that
+// carried the kept person's id.
+std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records, double* share = nullptr);
+
 // The ground-truth shape of a person (see above), or nullopt.
 std::optional<sq::BodyShape> SubjectShapeOfPerson(const Dataset& dataset, int person_id);
 
@@ -159,6 +166,9 @@ struct AdaptOptions {
   adapt::ShapeAdaptationOptions shape;
   // Skip the shape fit (selection only).
   bool select_only = false;
+  // Skip the shape fit if the selection picks exactly these dataset frames
+  // (on-line adaptation: adapt only when the selected set changes).
+  std::vector<int> unchanged_selection;
   std::string poses_source = "poses";  // names the poses in error messages
 };
 

@@ -84,6 +84,7 @@ struct AdaptationExperimentShape {
   double vertex_error_cm = 0;  // after adaptation, to the subject's true shape
   double selection_seconds = 0, adaptation_seconds = 0;
   sq::BodyShape shape;
+  std::filesystem::path file;  // the shape written
 };
 
 // The test-part recovery with one shape.
@@ -92,6 +93,7 @@ struct AdaptationExperimentRecovery {
   double vertex_error_cm = 0;
   EvaluationResult evaluation;
   double seconds = 0;
+  std::filesystem::path file;  // the poses written
 };
 
 struct AdaptationExperimentScene {

@@ -188,6 +188,9 @@ class RenderVerifier : public Verifier {
   // for callers that weigh given poses, e.g. a particle filter.
   void Score(const PersonFrame& frame, std::vector<Hypothesis>* hyps) const;
   void AddCue(std::shared_ptr<const RenderCue> cue) { cues_.push_back(std::move(cue)); }
+  // Renders with `shape` from now on (the cues are kept). Not while
+  // scoring.
+  void SetShape(const sq::BodyShape& shape);
 
   // O_c of one hypothesis in every view (bi-directional chamfer of the
   // perspective silhouette outline); also the outlines if asked.

@@ -3,6 +3,7 @@
 // and `mvpose run` over a dataset (writes poses.jsonl).
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -11,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "mvpose/adapt/frame_selection.h"
 #include "mvpose/calibration.h"
 #include "mvpose/cascade.h"
 #include "mvpose/dataset.h"
@@ -89,7 +91,7 @@ struct RecognitionModel {
 
 struct StageTimings {
   double preprocess = 0, features = 0, matching_selection = 0, exemplar_verification = 0, rendering = 0,
-         optimisation = 0, tracking = 0, total = 0;
+         optimisation = 0, tracking = 0, adaptation = 0, total = 0;
   StageTimings& operator+=(const StageTimings& o);
   std::string ToTable(int frames) const;  // like the reference's Table 6.1
 };
@@ -159,6 +161,15 @@ class Recogniser {
   std::vector<sq::UpperBodyPose> OptimisePoses(const PersonFrame& frame,
                                                const std::vector<sq::UpperBodyPose>& poses) const;
 
+  // Recognises with `model` from the next frame on (on-line shape
+  // adaptation: the same tree adapted to another shape); it must outlive
+  // the Recogniser or the next SetModel. The rendering verifier keeps its
+  // cues; the pre-processing state (background model) is kept. Throws
+  // std::invalid_argument for a tree with another exemplar scale or
+  // orientation binning.
+  void SetModel(const RecognitionModel& model);
+  const RecognitionModel& model() const { return *model_; }
+
   // Replace a stage (docs/extending.md). Null restores the built-in one.
   void SetGenerator(std::unique_ptr<HypothesisGenerator> generator);
   void SetExemplarVerifier(std::unique_ptr<Verifier> verifier);
@@ -171,7 +182,7 @@ class Recogniser {
 
  private:
 
-  const RecognitionModel& model_;
+  const RecognitionModel* model_;
   Calibration calibration_;
   PipelineConfig config_;
   std::unique_ptr<Preprocessor> preprocessor_;
@@ -181,6 +192,47 @@ class Recogniser {
   struct Optimiser;
   std::unique_ptr<Optimiser> optimiser_;
 };
+
+// On-line shape adaptation in RunDataset (method/adapt.md 5.2.7; the
+// reference described it and never evaluated it; docs/adaptation.md §7).
+// From the `start`-th frame of the run on, every `every` frames: the
+// frames recovered so far (as written: the best trajectory's decisions)
+// are searched for the best F by the frame selection; when the selection
+// differs from the last one, the shape is fitted to them (starting from
+// the model's shape, by the batch fit of `mvpose adapt`), the tree is
+// re-rendered for it, and recognition, tracking and texture continue with
+// it. The recogniser has one model: it adapts to the person with the most
+// records and only while that person carries at least min_person_share of
+// them (so not in scenes of several people).
+struct OnlineAdaptationOptions {
+  bool enabled = false;
+  int start = 30;
+  int every = 10;
+  int frames = 8;  // F
+  adapt::FrameSelectionMethod selection = adapt::FrameSelectionMethod::kOurs;
+  // Frames considered for the selection (evenly spread over those
+  // recovered so far; 0 = all).
+  int max_candidate_frames = 40;
+  double min_person_share = 0.8;
+  std::uint32_t seed = 1;
+  // The last adapted shape is written here at the end (empty = not).
+  std::filesystem::path shape_out;
+
+  bool IsValid(std::string* why = nullptr) const;
+};
+
+// One on-line adaptation check.
+struct OnlineAdaptationStep {
+  int frame = 0;                     // after this frame
+  std::vector<int> selected_frames;  // empty if skipped
+  bool adapted = false;              // a new shape from here on
+  std::string note;                  // why not, when not adapted
+  std::optional<double> vertex_error_cm;  // of the shape in use afterwards, with the dataset's subject shape
+  double seconds = 0;                // selection + fit + tree
+};
+
+// One line per check.
+std::string OnlineAdaptationTable(const std::vector<OnlineAdaptationStep>& steps);
 
 struct RunOptions {
   std::filesystem::path out;  // poses.jsonl
@@ -215,6 +267,7 @@ struct RunOptions {
   // With ground truth: the error of the best among the top K after each
   // stage (the reference's Fig. 3.13), for these K.
   std::vector<int> stage_report_k;
+  OnlineAdaptationOptions online_adaptation;
 };
 
 // Best-of-top-K pose error per stage (Fig. 3.13): mean over person-frames
@@ -241,6 +294,8 @@ struct RunSummary {
   // few of them ("frame 3: no person blob: ..." with BlobStats::ToString).
   int frames_without_person = 0;
   std::vector<std::string> notes;
+  std::vector<OnlineAdaptationStep> adaptations;  // RunOptions::online_adaptation
+  sq::BodyShape final_shape;                      // the shape in use at the end
   std::string ToString() const;
 };
 

@@ -123,6 +123,11 @@ class TextureCue : public RenderCue {
   int num_people() const;
   // Forgets every learned texture (a new sequence); keeps the classes.
   void Reset();
+  // Samples the surface of `shape` from now on (on-line shape adaptation).
+  // The learned maps are kept: texels are indexed by the superquadric
+  // surface parameters, which a shape change keeps. Not while scoring or
+  // learning. Throws std::invalid_argument for an invalid shape.
+  void SetShape(const sq::BodyShape& shape);
 
   const TextureCueOptions& options() const;
   // The model Learn updated last (an empty model before any Learn).

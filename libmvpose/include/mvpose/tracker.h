@@ -121,6 +121,11 @@ class SequenceTracker {
   // restarts at the next AddFrame, which may have any frame number.
   void Reset();
 
+  // The body shape of the states added from now on and of the predictions
+  // (on-line shape adaptation); the stored states keep their locations.
+  // std::invalid_argument for an invalid shape.
+  void SetShape(const sq::BodyShape& shape);
+
   // The rank-1 trajectory over the window, oldest first, as (frame, state):
   // the final back-tracked path (at the end of a sequence, it gives the
   // delayed decision of the last `delay` frames). Empty if there is none.
