@@ -136,6 +136,15 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
   adaptation->add_option("--seed", b->options.seed, "Seed of the selection and the optimiser")->capture_default_str();
   adaptation->add_flag("--no-recover", b->no_recover, "Steps 1-2 only (no recovery of the test parts)");
   adaptation->add_flag("--no-true-shape", b->no_true_shape, "Step 3 without the true shape");
+  adaptation->add_flag("--online", b->options.online,
+                       "Also run each scene from its first frame with on-line adaptation (`mvpose run "
+                       "--online-adapt`) and evaluate its test part");
+  adaptation->add_option("--online-start", b->options.online_options.start,
+                         "On-line adaptation: first check after this many frames")
+      ->capture_default_str();
+  adaptation->add_option("--online-every", b->options.online_options.every,
+                         "On-line adaptation: frames between checks")
+      ->capture_default_str();
 
   auto load_model = [](const CommonArgs& c) {
     const sq::BodyShape shape = c.shape.empty() ? sq::BodyShape::Generic() : sq::ReadBodyShape(c.shape);

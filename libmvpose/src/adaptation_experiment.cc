@@ -84,6 +84,7 @@ bool AdaptationExperimentOptions::IsValid(std::string* why) const {
   if (selections.empty()) return fail("no selection method");
   if (optimizers.empty()) return fail("no optimiser");
   if (random_repetitions < 1) return fail("random_repetitions must be >= 1");
+  if (online && !online_options.IsValid(why)) return false;
   if (max_candidate_frames < 0) return fail("max_candidate_frames must be >= 0");
   return true;
 }
@@ -263,6 +264,34 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
         say(tag + "  " + label + ": " + Cell(rec.evaluation));
         scene.recoveries.push_back(std::move(rec));
       }
+    }
+    if (options.online) {
+      AdaptationExperimentRecovery rec;
+      rec.label = "on-line";
+      RunOptions online = run;
+      online.out = dir / "poses-online.jsonl";
+      online.first_frame = scene.train_first;
+      online.num_frames = scene.test_end - scene.train_first;
+      online.online_adaptation = options.online_options;
+      online.online_adaptation.enabled = true;
+      online.online_adaptation.frames = options.adapt_frames;
+      online.online_adaptation.shape_out = dir / "shape-online.json";
+      say(tag + "on-line adaptation: recovering frames " + std::to_string(scene.train_first) + ".." +
+          std::to_string(scene.test_end - 1) + " from the generic model");
+      const auto t0 = std::chrono::steady_clock::now();
+      const RunSummary summary = RunDataset(dataset, generic, online, frames_progress);
+      rec.seconds = SecondsSince(t0);
+      rec.vertex_error_cm = 100 * sq::ModelVertexError(summary.final_shape, *subject);
+      rec.evaluation = Evaluate(ReadFrameRecords(online.out), FramesIn(truth, scene.train_end, scene.test_end));
+      rec.file = online.out;
+      report.written_files.push_back(online.out);
+      report.written_files.push_back(online.online_adaptation.shape_out);
+      int adapted = 0;
+      for (const OnlineAdaptationStep& s : summary.adaptations) adapted += s.adapted ? 1 : 0;
+      say(tag + "  on-line: " + std::to_string(adapted) + " of " + std::to_string(summary.adaptations.size()) +
+          " checks adapted, final vertex error " + Fixed(rec.vertex_error_cm, 2) + " cm; test part " +
+          Cell(rec.evaluation));
+      scene.recoveries.push_back(std::move(rec));
     }
     report.scenes.push_back(std::move(scene));
     // The tables so far (an interrupted run keeps the finished scenes).

@@ -178,6 +178,9 @@ TEST(AdaptationExperiment, EachRowIsTheEvaluationOfTheFileItWrote) {
   options.random_repetitions = 2;
   options.optimizers = {adapt::ShapeOptimizer::kSmd, adapt::ShapeOptimizer::kLbfgs};
   options.recover_true_shape = false;
+  options.online = true;
+  options.online_options.start = 3;
+  options.online_options.every = 2;
   const AdaptationExperimentReport report = RunAdaptationExperiment(*fx.model, options);
   ASSERT_EQ(report.scenes.size(), 1u);
   const AdaptationExperimentScene& scene = report.scenes[0];
@@ -212,8 +215,12 @@ TEST(AdaptationExperiment, EachRowIsTheEvaluationOfTheFileItWrote) {
     EXPECT_EQ(s.input.matched, 2);
     EXPECT_DOUBLE_EQ(s.input.mean_cm, Evaluate(est, gt).mean_cm);
   }
-  // Recoveries: generic, ours, and the random repetition nearest the mean.
-  ASSERT_EQ(scene.recoveries.size(), 3u);
+  // Recoveries: generic, ours, the random repetition nearest the mean, and
+  // the on-line adaptation of the whole scene.
+  ASSERT_EQ(scene.recoveries.size(), 4u);
+  EXPECT_EQ(scene.recoveries[3].label, "on-line");
+  EXPECT_NEAR(scene.recoveries[3].vertex_error_cm,
+              100 * sq::ModelVertexError(sq::ReadBodyShape(dir / "shape-online.json"), subject), 1e-6);
   EXPECT_EQ(scene.recoveries[0].label, "generic");
   EXPECT_EQ(scene.recoveries[1].label, "ours");
   const double mean = (scene.shapes[2].vertex_error_cm + scene.shapes[3].vertex_error_cm) / 2;
@@ -227,10 +234,11 @@ TEST(AdaptationExperiment, EachRowIsTheEvaluationOfTheFileItWrote) {
     SCOPED_TRACE(r.label);
     EXPECT_EQ(r.file.parent_path(), dir);
     const std::vector<FrameRecord> records = ReadFrameRecords(r.file);
-    ASSERT_EQ(records.size(), 3u);
-    EXPECT_EQ(records.front().frame, 3);
+    // The on-line run covers the whole scene; each is evaluated on the test part.
+    ASSERT_EQ(records.size(), r.label == "on-line" ? 6u : 3u);
+    EXPECT_EQ(records.front().frame, r.label == "on-line" ? 0 : 3);
     EXPECT_EQ(r.evaluation.matched + r.evaluation.missing, 3);
-    EXPECT_DOUBLE_EQ(r.evaluation.mean_cm, Evaluate(records, test_truth).mean_cm);
+    EXPECT_DOUBLE_EQ(r.evaluation.mean_cm, Evaluate(FramesFrom(records, 3, 6), test_truth).mean_cm);
   }
   std::ifstream table(options.out_dir / "table.md");
   std::stringstream text;

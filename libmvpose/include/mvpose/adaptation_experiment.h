@@ -13,7 +13,8 @@
 //   instead, here the poses are those the procedure really has);
 // - the model vertex error (Q11) to the subject's true shape before and
 //   after adaptation (Table 5.5), the adaptation time per optimiser;
-// - the pose error on the test part per shape (Table 5.6).
+// - the pose error on the test part per shape (Table 5.6), and with the
+//   on-line adaptation of `mvpose run` (optional).
 // The random selection is repeated; like the reference's Table 5.6, the
 // test part is recovered with the repetition whose vertex error is closest
 // to the repetitions' mean.
@@ -60,6 +61,13 @@ struct AdaptationExperimentOptions {
   // each selection method's shape. false = steps 1-2 only.
   bool recover = true;
   bool recover_true_shape = true;
+  // Also `mvpose run --online-adapt` over the whole scene from the generic
+  // model (on-line adaptation, docs/adaptation.md §7), evaluated on the
+  // test part like the other recoveries (it has tracked the training part
+  // before); its row is "on-line", its vertex error the shape in use at
+  // the end.
+  bool online = false;
+  OnlineAdaptationOptions online_options;  // its frames are adapt_frames
   // Recognition configuration of every recovery (RunDataset, --mode track).
   PipelineConfig config;
   bool texture = true;
