@@ -23,7 +23,8 @@ CLI::App* AddDemoCommand(CLI::App& app, Runner* run) {
       "synthetic training scenes on the first run, cached in OUT/tree/), write OUT/poses.jsonl\n"
       "and OUT/recovery-overlays/, and print the per-stage errors and the `mvpose eval` table.\n"
       "Then track the first frames (detections only, with predictions, and the PAPF baseline)\n"
-      "and print their errors.");
+      "and print their errors; finally the three-step procedure: adapt the body shape to the\n"
+      "tracked poses (OUT/shape.json) and track the same frames again with it.");
   cmd->add_option("--out", options->out_dir, "Output folder")->capture_default_str();
   cmd->add_option("--spacing", options->mesh_spacing, "Vertex spacing of the part meshes in metres")
       ->capture_default_str();
@@ -42,10 +43,13 @@ CLI::App* AddDemoCommand(CLI::App& app, Runner* run) {
   cmd->add_option("--track-frames", options->track_frames,
                   "Track the first N frames: detections only, with predictions, and the PAPF baseline (0 = skip)")
       ->capture_default_str();
+  auto no_adapt = std::make_shared<bool>(false);
+  cmd->add_flag("--no-adapt", *no_adapt, "Skip the shape adaptation after tracking");
   cmd->add_option("--recover-step", options->recover_step, "Recover every n-th frame")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  *run = [options, no_images, no_scene, no_recover]() {
+  *run = [options, no_images, no_scene, no_recover, no_adapt]() {
+    options->adapt = !*no_adapt;
     options->write_images = !*no_images;
     options->scene = !*no_scene;
     options->recover = !*no_recover;

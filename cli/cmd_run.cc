@@ -153,6 +153,7 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     Progress(model.Describe());
     if (a->tracker == "papf") {
       if (a->mode != "track") throw std::invalid_argument("run: --tracker papf needs --mode track");
+      if (a->online.enabled) throw std::invalid_argument("run: --online-adapt works with the viterbi tracker only");
       PapfRunOptions po;
       po.out = a->out;
       po.config = config;

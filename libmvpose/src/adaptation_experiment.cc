@@ -15,22 +15,15 @@
 #include "mvpose/dataset.h"
 #include "mvpose/records.h"
 #include "mvpose/sq/metrics.h"
+#include "experiment_text.h"
 
 namespace mvpose {
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+using experiment_text::Cell;
+using experiment_text::Fixed;
+using experiment_text::SecondsSince;
 
-double SecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-std::string Fixed(double x, int digits = 1) {
-  if (!std::isfinite(x)) return "n/a";
-  char b[64];
-  std::snprintf(b, sizeof(b), "%.*f", digits, x);
-  return b;
-}
 
 // The records of frames [lo, hi).
 std::vector<FrameRecord> FramesIn(const std::vector<FrameRecord>& records, int lo, int hi) {
@@ -51,16 +44,6 @@ std::string FileLabel(const std::string& label) {
   std::string s;
   for (char c : label) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-') ? c : '_';
   return s;
-}
-
-std::string Cell(const EvaluationResult& e) {
-  return Fixed(e.mean_cm) + " (" + Fixed(e.std_cm) + "), turned " + Fixed(100 * e.turned_fraction, 0) + " %, " +
-         std::to_string(e.matched) + "/" + std::to_string(e.matched + e.missing);
-}
-
-std::string Cell(const PooledEvaluation& p) {
-  return Fixed(p.mean_cm) + " (" + Fixed(p.std_cm) + "), turned " + Fixed(100 * p.turned_fraction, 0) + " %, " +
-         std::to_string(p.count) + " matched";
 }
 
 // The label of a shape's selection method without its repetition.

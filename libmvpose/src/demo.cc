@@ -13,10 +13,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "mvpose/adaptation.h"
 #include "mvpose/atomic_file.h"
 #include "mvpose/overlay.h"
 #include "mvpose/dataset.h"
 #include "mvpose/sq/camera.h"
+#include "mvpose/sq/metrics.h"
 #include "mvpose/sq/raycaster.h"
 #include "mvpose/sq/superquadric.h"
 
@@ -548,6 +550,45 @@ DemoSummary RunDemo(const DemoOptions& options,
       summary.track_papf = Evaluate(ReadFrameRecords(papf.out), track_truth, {});
       summary.written_files.push_back(papf.out);
       summary.has_tracking = true;
+
+      const std::optional<sq::BodyShape> subject = SubjectShapeOfPerson(scene_data, 0);
+      if (options.adapt && subject) {
+        // Steps 2 and 3: adapt the shape to the tracked poses, track again.
+        const auto t_adapt = Clock::now();
+        AdaptOptions adapt;
+        adapt.person_id = 0;
+        adapt.selection.num_frames = std::min(options.adapt_frames, n);
+        adapt.poses_source = track.out.string();
+        say("adapting the body shape to the tracked poses (" + std::to_string(adapt.selection.num_frames) +
+            " selected frames)");
+        const AdaptResult adapted =
+            AdaptDatasetShape(scene_data, DominantPersonRecords(ReadFrameRecords(track.out)), adapt);
+        const std::filesystem::path shape_file = options.out_dir / "shape.json";
+        sq::WriteBodyShape(shape_file, adapted.shape);
+        summary.written_files.push_back(shape_file);
+        adapt::TreeAdaptationOptions tree_options;
+        tree_options.method = adapt::TreeAdaptationOptions::Method::kRerender;
+        tree_options.check_nodes = 0;
+        const RecognitionModel adapted_model = AdaptRecognitionModel(model, adapted.shape, tree_options);
+        summary.adapt_seconds = MicrosSince(t_adapt) / 1e6;
+        summary.adapt_selected_frames = adapted.selected_frames;
+        summary.vertex_error_generic_cm = 100 * sq::ModelVertexError(model.shape, *subject);
+        summary.vertex_error_adapted_cm = 100 * sq::ModelVertexError(adapted.shape, *subject);
+
+        const auto t_again = Clock::now();
+        RunOptions again = track;
+        again.out = options.out_dir / "poses-adapted.jsonl";
+        again.detections_only_out.clear();
+        say("tracking the same frames again with the adapted shape (tree re-rendered for it)");
+        RunDataset(scene_data, adapted_model, again, [&](int done, int total) {
+          if (done == total || done % std::max(1, total / 4) == 0)
+            say("  frames " + std::to_string(done) + "/" + std::to_string(total));
+        });
+        summary.adapted_tracking_seconds = MicrosSince(t_again) / 1e6;
+        summary.track_adapted = Evaluate(ReadFrameRecords(again.out), track_truth, {});
+        summary.written_files.push_back(again.out);
+        summary.has_adaptation = true;
+      }
     }
   }
   return summary;
@@ -607,6 +648,23 @@ std::string DemoSummary::Report() const {
     row("detections + predictions", track_predictions, tracking_seconds);
     row("PAPF (ground-truth start)", track_papf, papf_seconds);
     os << "  (detections only and with predictions come from one run; the time is that run's)\n";
+  }
+  if (has_adaptation) {
+    os << "\nthe three-step procedure (recover with the generic model, adapt, recover again):\n";
+    os << "  frames selected:";
+    for (int f : adapt_selected_frames) os << " " << f;
+    std::snprintf(line, sizeof(line),
+                  "\n  model vertex error to the subject: generic %.2f cm, adapted %.2f cm (adaptation %.1f s)\n",
+                  vertex_error_generic_cm, vertex_error_adapted_cm, adapt_seconds);
+    os << line;
+    std::snprintf(line, sizeof(line), "  %-28s %6.1f (%4.1f)   %d of %d frames matched   %.0f s\n",
+                  "tracked, generic shape", track_predictions.mean_cm, track_predictions.std_cm,
+                  track_predictions.matched, track_predictions.frames, tracking_seconds);
+    os << line;
+    std::snprintf(line, sizeof(line), "  %-28s %6.1f (%4.1f)   %d of %d frames matched   %.0f s\n",
+                  "tracked, adapted shape", track_adapted.mean_cm, track_adapted.std_cm, track_adapted.matched,
+                  track_adapted.frames, adapted_tracking_seconds);
+    os << line;
   }
   return os.str();
 }

@@ -15,22 +15,16 @@
 #include "mvpose/plot.h"
 #include "mvpose/synth.h"
 #include "mvpose/training.h"
+#include "experiment_text.h"
 
 namespace mvpose {
 namespace {
 
+using experiment_text::Cell;
+using experiment_text::Fixed;
+using experiment_text::SecondsSince;
+
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-double SecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-std::string Fixed(double x, int digits = 1) {
-  if (!std::isfinite(x)) return "n/a";
-  char b[64];
-  std::snprintf(b, sizeof(b), "%.*f", digits, x);
-  return b;
-}
 
 // Pooled over the person-frames of several runs.
 TrackingExperimentReport::Pooled Pool(const std::vector<const TrackingExperimentRun*>& runs) {
@@ -267,24 +261,16 @@ std::string TrackingExperimentReport::ToMarkdown() const {
   s << "| scene | motion | frames | heading range (deg) | detections only (cm) | detections + predictions (cm) |"
     << (has_papf ? " PAPF (cm) |" : "") << "\n";
   s << "|---|---|---|---|---|---|" << (has_papf ? "---|" : "") << "\n";
-  auto cell = [](const EvaluationResult& e) {
-    return Fixed(e.mean_cm) + " (" + Fixed(e.std_cm) + "), turned " + Fixed(100 * e.turned_fraction, 0) + " %, " +
-           std::to_string(e.matched) + "/" + std::to_string(e.matched + e.missing);
-  };
   for (const TrackingExperimentScene& sc : scenes) {
     s << "| " << sc.name << " | " << sc.motion << " | " << sc.frames << " | " << Fixed(sc.turn_degrees, 0) << " | "
-      << cell(sc.detections.evaluation) << " | " << cell(sc.predictions.evaluation) << " |";
-    if (has_papf) s << " " << (sc.has_papf ? cell(sc.papf.evaluation) : std::string("-")) << " |";
+      << Cell(sc.detections.evaluation) << " | " << Cell(sc.predictions.evaluation) << " |";
+    if (has_papf) s << " " << (sc.has_papf ? Cell(sc.papf.evaluation) : std::string("-")) << " |";
     s << "\n";
   }
-  auto pooled = [](const Pooled& p) {
-    return Fixed(p.mean_cm) + " (" + Fixed(p.std_cm) + "), turned " + Fixed(100 * p.turned_fraction, 0) + " %, " +
-           std::to_string(p.count) + " matched";
-  };
   int frames = 0;
   for (const TrackingExperimentScene& sc : scenes) frames += sc.frames;
-  s << "| **all** | | " << frames << " | | " << pooled(detections) << " | "
-    << pooled(predictions) << " |" << (has_papf ? " " + pooled(papf) + " |" : "") << "\n";
+  s << "| **all** | | " << frames << " | | " << Cell(detections) << " | "
+    << Cell(predictions) << " |" << (has_papf ? " " + Cell(papf) + " |" : "") << "\n";
   s << "\nmean (std) pose error over the matched person-frames; \"turned\": estimates whose shoulder line is more "
        "than 90 degrees off the truth's (front/back confusion); matched / ground-truth person-frames (a frame "
        "without an estimate, e.g. no person blob, is not in the error).\n";

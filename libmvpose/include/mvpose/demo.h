@@ -54,6 +54,12 @@ struct DemoOptions {
   // the PAPF baseline (papf_particles per layer, started from the truth).
   int track_frames = 12;
   int papf_particles = 100;
+  // The three-step procedure (docs/adaptation.md §1) after tracking: adapt
+  // the shape to the tracked poses (adapt_frames selected frames), write it
+  // to OUT/shape.json, re-render the tree for it and track the same frames
+  // again with it.
+  bool adapt = true;
+  int adapt_frames = 6;
 
   bool IsValid(std::string* why = nullptr) const;
 };
@@ -98,6 +104,11 @@ struct DemoSummary {
   bool has_tracking = false;
   EvaluationResult track_detections, track_predictions, track_papf;
   double tracking_seconds = 0, papf_seconds = 0;
+  bool has_adaptation = false;
+  std::vector<int> adapt_selected_frames;
+  double vertex_error_generic_cm = 0, vertex_error_adapted_cm = 0;  // to the subject's shape
+  EvaluationResult track_adapted;  // the same frames tracked with the adapted shape
+  double adapt_seconds = 0, adapted_tracking_seconds = 0;
 
   // A human-readable table (joint positions and timings), then the scene's
   // summary if there is one.
