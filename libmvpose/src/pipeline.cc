@@ -772,7 +772,15 @@ class OnlineAdapter {
       ao.shape.seed = options_.seed;
       ao.unchanged_selection = selection_;
       ao.poses_source = "the frames recovered so far";
-      const AdaptResult r = AdaptDatasetShape(dataset_, person, ao);
+      AdaptResult r;
+      try {
+        r = AdaptDatasetShape(dataset_, person, ao);
+      } catch (const std::exception& e) {
+        // The run goes on with the shape in use (e.g. a recovered pose
+        // that no camera sees, an unreadable image).
+        step->note = std::string("adaptation failed: ") + e.what();
+        return nullptr;
+      }
       step->selected_frames = r.selected_frames;
       if (!r.adapted) {
         step->note = "the selection did not change";
