@@ -175,6 +175,8 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       s.selected_frames = r.selected_frames;
       s.input = Evaluate(FramesOf(train_poses, r.selected_frames), FramesOf(train_truth, r.selected_frames));
       s.vertex_error_cm = 100 * sq::ModelVertexError(r.shape, *subject);
+      s.objective_before = r.objective_before;
+      s.objective_after = r.objective_after;
       s.selection_seconds = r.frames_seconds + r.selection_seconds;
       s.adaptation_seconds = r.adaptation_seconds;
       s.shape = r.shape;
@@ -287,11 +289,11 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
 std::string AdaptationExperimentReport::ToMarkdown() const {
   std::ostringstream s;
   s << "### Frame selection and shape adaptation (training part)\n\n"
-    << "| scene | shape | frames selected | their input pose error (cm) | model vertex error (cm) | "
-       "observations + selection (s) | adaptation (s) |\n|---|---|---|---|---|---|---|\n";
+    << "| scene | shape | frames selected | their input pose error (cm) | model vertex error (cm) | fit objective | "
+       "observations + selection (s) | adaptation (s) |\n|---|---|---|---|---|---|---|---|\n";
   for (const AdaptationExperimentScene& sc : scenes) {
     s << "| " << sc.name << " | generic | frames " << sc.train_first << ".." << sc.train_end - 1 << " (all) | "
-      << Cell(sc.generic_train) << " | " << Fixed(sc.generic_vertex_error_cm, 2) << " | | |\n";
+      << Cell(sc.generic_train) << " | " << Fixed(sc.generic_vertex_error_cm, 2) << " | | | |\n";
     for (const AdaptationExperimentShape& sh : sc.shapes) {
       std::ostringstream frames;
       if (sh.selection == adapt::FrameSelectionMethod::kNone) {
@@ -300,7 +302,8 @@ std::string AdaptationExperimentReport::ToMarkdown() const {
         for (std::size_t k = 0; k < sh.selected_frames.size(); ++k) frames << (k ? " " : "") << sh.selected_frames[k];
       }
       s << "| " << sc.name << " | " << sh.label << " | " << frames.str() << " | " << Cell(sh.input) << " | "
-        << Fixed(sh.vertex_error_cm, 2) << " | " << Fixed(sh.selection_seconds) << " | "
+        << Fixed(sh.vertex_error_cm, 2) << " | " << Fixed(sh.objective_before, 3) << " -> "
+        << Fixed(sh.objective_after, 3) << " | " << Fixed(sh.selection_seconds) << " | "
         << Fixed(sh.adaptation_seconds) << " |\n";
     }
   }

@@ -90,6 +90,7 @@ struct AdaptationExperimentShape {
   // The generic recovery on the selected frames (Evaluate of those records).
   EvaluationResult input;
   double vertex_error_cm = 0;  // after adaptation, to the subject's true shape
+  double objective_before = 0, objective_after = 0;  // of the fit (AdaptResult)
   double selection_seconds = 0, adaptation_seconds = 0;
   sq::BodyShape shape;
   std::filesystem::path file;  // the shape written
