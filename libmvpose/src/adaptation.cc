@@ -409,6 +409,15 @@ std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& r
   return out;
 }
 
+double CrowdedShare(const std::vector<FrameRecord>& records) {
+  int with_people = 0, crowded = 0;
+  for (const FrameRecord& r : records) {
+    with_people += r.people.empty() ? 0 : 1;
+    crowded += r.people.size() > 1 ? 1 : 0;
+  }
+  return with_people > 0 ? static_cast<double>(crowded) / with_people : 0.0;
+}
+
 RecognitionModel AdaptRecognitionModel(const RecognitionModel& model, const sq::BodyShape& shape,
                                        const adapt::TreeAdaptationOptions& options,
                                        adapt::TreeAdaptationReport* report,

@@ -273,6 +273,9 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       report.written_files.push_back(online.online_adaptation.shape_out);
       int adapted = 0;
       for (const OnlineAdaptationStep& s : summary.adaptations) adapted += s.adapted ? 1 : 0;
+      for (const OnlineAdaptationStep& s : summary.adaptations)
+        say(tag + "  after frame " + std::to_string(s.frame) + ": " +
+            (s.adapted ? "adapted, vertex error " + Fixed(s.vertex_error_cm.value_or(std::numeric_limits<double>::quiet_NaN()), 2) + " cm" : s.note));
       say(tag + "  on-line: " + std::to_string(adapted) + " of " + std::to_string(summary.adaptations.size()) +
           " checks adapted, final vertex error " + Fixed(rec.vertex_error_cm, 2) + " cm; test part " +
           Cell(rec.evaluation));

@@ -665,7 +665,7 @@ bool OnlineAdaptationOptions::IsValid(std::string* why) const {
   if (every < 1) return fail("every must be >= 1, got " + std::to_string(every));
   if (frames < 1) return fail("frames must be >= 1, got " + std::to_string(frames));
   if (max_candidate_frames < 0) return fail("max_candidate_frames must be >= 0");
-  if (!(min_person_share >= 0 && min_person_share <= 1)) return fail("min_person_share must be in [0, 1]");
+  if (!(max_crowded_share >= 0 && max_crowded_share <= 1)) return fail("max_crowded_share must be in [0, 1]");
   return true;
 }
 
@@ -752,13 +752,13 @@ class OnlineAdapter {
   // *step (except frame and seconds).
   const RecognitionModel* Step(const std::vector<FrameRecord>& records, OnlineAdaptationStep* step) {
     const RecognitionModel* result = nullptr;
-    double share = 0;
-    const std::vector<FrameRecord> person = DominantPersonRecords(records, &share);
+    const double crowded_share = CrowdedShare(records);
+    const std::vector<FrameRecord> person = DominantPersonRecords(records);
     if (static_cast<int>(person.size()) < std::min(options_.frames, 2)) {
       step->note = "too few frames with the person (" + std::to_string(person.size()) + ")";
-    } else if (share < options_.min_person_share) {
+    } else if (crowded_share > options_.max_crowded_share) {
       char b[96];
-      std::snprintf(b, sizeof b, "the most frequent person has %.0f %% of the records (several people?)", 100 * share);
+      std::snprintf(b, sizeof b, "%.0f %% of the frames hold several people", 100 * crowded_share);
       step->note = b;
     } else {
       AdaptOptions ao;

@@ -92,6 +92,10 @@ TEST(Adaptation, DominantPersonRecordsKeepsOnePersonPerFrame) {
   EXPECT_DOUBLE_EQ(one[1].people[0].position.x(), 0.1);  // id 3, not the false positive
   EXPECT_DOUBLE_EQ(one[2].people[0].position.x(), 0.2);
   EXPECT_DOUBLE_EQ(share, 0.5);  // 2 of the 4 records are id 3
+  // One of the three frames with people holds two: on-line adaptation
+  // skips scenes where this exceeds max_crowded_share.
+  EXPECT_DOUBLE_EQ(CrowdedShare(records), 1.0 / 3);
+  EXPECT_DOUBLE_EQ(CrowdedShare({}), 0.0);
 }
 
 TEST(Adaptation, OnlineAdaptationRecognisesWithTheAdaptedShape) {

@@ -151,6 +151,10 @@ PersonTrack ExtractPersonTrack(const Dataset& dataset, const std::vector<FrameRe
 // carried the kept person's id.
 std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records, double* share = nullptr);
 
+// The fraction of the records with people that hold more than one person
+// (0 without any).
+double CrowdedShare(const std::vector<FrameRecord>& records);
+
 // The ground-truth shape of a person (see above), or nullopt.
 std::optional<sq::BodyShape> SubjectShapeOfPerson(const Dataset& dataset, int person_id);
 

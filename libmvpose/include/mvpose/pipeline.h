@@ -201,9 +201,10 @@ class Recogniser {
 // differs from the last one, the shape is fitted to them (starting from
 // the model's shape, by the batch fit of `mvpose adapt`), the tree is
 // re-rendered for it, and recognition, tracking and texture continue with
-// it. The recogniser has one model: it adapts to the person with the most
-// records and only while that person carries at least min_person_share of
-// them (so not in scenes of several people).
+// it. The recogniser has one model: it adapts to one person (the id with
+// the most records; the tracker's id changes when it loses the person for
+// a frame, and those records are merged), and not while more than
+// max_crowded_share of the recovered frames hold several people.
 struct OnlineAdaptationOptions {
   bool enabled = false;
   int start = 30;
@@ -213,7 +214,7 @@ struct OnlineAdaptationOptions {
   // Frames considered for the selection (evenly spread over those
   // recovered so far; 0 = all).
   int max_candidate_frames = 40;
-  double min_person_share = 0.8;
+  double max_crowded_share = 0.2;
   std::uint32_t seed = 1;
   // The last adapted shape is written here at the end (empty = not).
   std::filesystem::path shape_out;
