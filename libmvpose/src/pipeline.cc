@@ -1025,7 +1025,7 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
     // the frames done.
     sink.Write();
     det_sink.Write();
-    if (online && online->Due(f - first + 1)) {
+    if (online && online->Due(summary.frames)) {
       OnlineAdaptationStep step;
       step.frame = f;
       const auto t0 = std::chrono::steady_clock::now();

@@ -195,7 +195,8 @@ class Recogniser {
 
 // On-line shape adaptation in RunDataset (method/adapt.md 5.2.7; the
 // reference described it and never evaluated it; docs/adaptation.md §7).
-// From the `start`-th frame of the run on, every `every` frames: the
+// From the `start`-th recovered frame of the run on, every `every`
+// recovered frames (with a frame step, only recovered frames count): the
 // frames recovered so far (as written: the best trajectory's decisions)
 // are searched for the best F by the frame selection; when the selection
 // differs from the last one, the shape is fitted to them (starting from
