@@ -290,15 +290,61 @@ std::optional<sq::BodyShape> SubjectShapeOfPerson(const Dataset& dataset, int pe
 // ---------------------------------------------------------------------------
 // The whole step
 
+AdaptationObservations::AdaptationObservations(const Dataset& dataset, const sq::BodyShape& shape,
+                                               const AdaptationFrameOptions& options)
+    : dataset_(&dataset), shape_(shape), builder_(dataset, shape, options) {}
+
+adapt::AdaptationFrame AdaptationObservations::Get(int frame, const sq::FullBodyPose& pose, bool with_colour,
+                                                   int* seen_views) {
+  const bool colour = with_colour && builder_.options().colour;
+  const auto key = std::make_pair(frame, colour);
+  auto it = entries_.find(key);
+  if (it != entries_.end() && it->second.pose.vector() == pose.vector()) {
+    ++hits_;
+  } else {
+    Entry e;
+    e.pose = pose;
+    e.frame = builder_.Build(frame, pose, colour, &e.seen_views);
+    ++builds_;
+    it = entries_.insert_or_assign(key, std::move(e)).first;
+  }
+  it->second.used = true;
+  if (seen_views) *seen_views = it->second.seen_views;
+  return it->second.frame;
+}
+
+void AdaptationObservations::DropUnused() {
+  for (auto it = entries_.begin(); it != entries_.end();) {
+    if (!it->second.used) {
+      it = entries_.erase(it);
+    } else {
+      it->second.used = false;
+      ++it;
+    }
+  }
+}
+
 AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRecord>& poses,
                               const AdaptOptions& options, const AdaptProgress& progress) {
   std::string why;
   if (!options.frames.IsValid(&why)) throw std::invalid_argument("AdaptDatasetShape: frames: " + why);
   if (!options.selection.IsValid(&why)) throw std::invalid_argument("AdaptDatasetShape: selection: " + why);
   if (!options.initial_shape.IsValid(&why)) throw std::invalid_argument("AdaptDatasetShape: initial_shape: " + why);
+  AdaptationObservations observations(dataset, options.initial_shape, options.frames);
+  return AdaptDatasetShape(observations, poses, options, progress);
+}
+
+AdaptResult AdaptDatasetShape(AdaptationObservations& observations, const std::vector<FrameRecord>& poses,
+                              const AdaptOptions& options, const AdaptProgress& progress) {
+  std::string why;
+  if (!options.selection.IsValid(&why)) throw std::invalid_argument("AdaptDatasetShape: selection: " + why);
+  if (!options.initial_shape.IsValid(&why)) throw std::invalid_argument("AdaptDatasetShape: initial_shape: " + why);
   if (options.max_candidate_frames < 0) {
     throw std::invalid_argument("AdaptDatasetShape: max_candidate_frames must be >= 0");
   }
+  if (observations.shape().AsVector() != options.initial_shape.AsVector())
+    throw std::invalid_argument("AdaptDatasetShape: the observations were built for another shape than initial_shape");
+  const Dataset& dataset = observations.dataset();
   auto report = [&](const std::string& stage, int done, int total) {
     if (progress) progress(stage, done, total);
   };
@@ -321,7 +367,6 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
   }
 
   auto t0 = Clock::now();
-  AdaptationFrameBuilder builder(dataset, options.initial_shape, options.frames);
   std::vector<adapt::AdaptationFrame> candidates;
   candidates.reserve(pick.size());
   for (std::size_t i = 0; i < pick.size(); ++i) {
@@ -329,7 +374,7 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
     result.candidate_frames.push_back(track.frames[pick[i]]);
     int seen = 0;
     candidates.push_back(
-        builder.Build(track.frames[pick[i]], track.poses[pick[i]], /*with_colour=*/false, &seen));
+        observations.Get(track.frames[pick[i]], track.poses[pick[i]], /*with_colour=*/false, &seen));
     if (seen == 0) {
       throw std::runtime_error(options.poses_source + ": frame " + std::to_string(track.frames[pick[i]]) +
                                ": person " + std::to_string(track.person_id) + " is seen by no camera");
@@ -349,8 +394,8 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
     const int i = pick[k];
     result.selected_frames.push_back(track.frames[i]);
     result.initial_poses.push_back(track.poses[i]);
-    if (options.frames.colour) {
-      selected.push_back(builder.Build(track.frames[i], track.poses[i], /*with_colour=*/true));
+    if (observations.options().colour) {
+      selected.push_back(observations.Get(track.frames[i], track.poses[i], /*with_colour=*/true));
     } else {
       selected.push_back(std::move(candidates[k]));
     }
@@ -358,6 +403,7 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
   }
   candidates.clear();
   candidates.shrink_to_fit();
+  observations.DropUnused();
   result.poses = result.initial_poses;
 
   t0 = Clock::now();
@@ -382,18 +428,13 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
   return result;
 }
 
-std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records, double* share) {
+std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records) {
   std::map<int, int> count;
-  int total = 0;
   for (const FrameRecord& r : records)
-    for (const PersonRecord& p : r.people) {
-      ++count[p.id];
-      ++total;
-    }
+    for (const PersonRecord& p : r.people) ++count[p.id];
   int dominant = -1;
   for (const auto& [id, n] : count)
     if (dominant < 0 || n > count[dominant]) dominant = id;
-  if (share) *share = total > 0 ? static_cast<double>(count[dominant]) / total : 0.0;
   std::vector<FrameRecord> out;
   for (const FrameRecord& r : records) {
     if (r.people.empty()) continue;

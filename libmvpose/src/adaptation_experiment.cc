@@ -151,14 +151,17 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
                                " frames of the training part, too few to adapt");
 
     // Step 2: one shape per selection method (and repetition), and per
-    // optimiser on the frames `ours` selects.
+    // optimiser on the frames `ours` selects; the observations of the
+    // training frames are built once for all of them.
+    AdaptationFrameOptions frame_options;
+    frame_options.use_true_masks = options.use_true_masks;
+    AdaptationObservations observations(dataset, generic.shape, frame_options);
     auto adapt_shape = [&](adapt::FrameSelectionMethod method, adapt::ShapeOptimizer optimizer, int repetition,
                            const std::string& label) {
       AdaptOptions ao;
       ao.initial_shape = generic.shape;
       ao.person_id = 0;
       ao.max_candidate_frames = options.max_candidate_frames;
-      ao.frames.use_true_masks = options.use_true_masks;
       ao.selection.method = method;
       ao.selection.num_frames = options.adapt_frames;
       ao.selection.seed = options.seed + static_cast<std::uint32_t>(repetition);
@@ -166,7 +169,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       ao.shape.optimizer = optimizer;
       ao.poses_source = generic_file.string();
       say(tag + "step 2: adapting (" + label + ")");
-      const AdaptResult r = AdaptDatasetShape(dataset, train_poses, ao);
+      const AdaptResult r = AdaptDatasetShape(observations, train_poses, ao);
       AdaptationExperimentShape s;
       s.label = label;
       s.selection = method;

@@ -106,6 +106,10 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"tracker.states_per_frame", &c.tracker.states_per_frame},
       {"tracker.predictions", &c.tracker.predictions},
       {"tracker.heading_weight", &c.tracker.heading_weight},
+      {"texture.rho", &c.texture.rho},
+      {"texture.delay", &c.texture.delay},
+      {"texture.alpha", &c.texture.model.alpha},
+      {"texture.initial_variance", &c.texture.model.initial_variance},
       {"tracker.emission", Choice(&c.tracker.emission, {{"likelihood", TrackerOptions::Emission::kLikelihood},
                                                         {"probability", TrackerOptions::Emission::kProbability}})},
   };
@@ -765,7 +769,6 @@ class OnlineAdapter {
       ao.initial_shape = base_.shape;
       ao.person_id = 0;
       ao.max_candidate_frames = options_.max_candidate_frames;
-      ao.frames.use_true_masks = use_true_masks_;
       ao.selection.method = options_.selection;
       ao.selection.num_frames = options_.frames;
       ao.selection.seed = options_.seed;
@@ -774,7 +777,12 @@ class OnlineAdapter {
       ao.poses_source = "the frames recovered so far";
       AdaptResult r;
       try {
-        r = AdaptDatasetShape(dataset_, person, ao);
+        if (!observations_) {
+          AdaptationFrameOptions frame_options;
+          frame_options.use_true_masks = use_true_masks_;
+          observations_ = std::make_unique<AdaptationObservations>(dataset_, base_.shape, frame_options);
+        }
+        r = AdaptDatasetShape(*observations_, person, ao);
       } catch (const std::exception& e) {
         // The run goes on with the shape in use (e.g. a recovered pose
         // that no camera sees, an unreadable image).
@@ -809,6 +817,8 @@ class OnlineAdapter {
   bool use_true_masks_;
   std::optional<sq::BodyShape> subject_;
   std::vector<int> selection_;
+  // Kept between checks: most candidate frames and their poses recur.
+  std::unique_ptr<AdaptationObservations> observations_;
   // The model in use, and the one before it (alive until the recogniser
   // has switched).
   std::unique_ptr<RecognitionModel> current_, previous_;
@@ -898,7 +908,7 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
   Recogniser rec(model, dataset.calibration(), config);
   std::shared_ptr<TextureCue> texture;
   if (use_texture) {
-    texture = std::make_shared<TextureCue>(model.shape, options.texture_options);
+    texture = std::make_shared<TextureCue>(model.shape, options.config.texture);
     texture->SetClasses(model.likelihoods);
     rec.render_verifier().AddCue(texture);
   }

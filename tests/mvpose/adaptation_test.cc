@@ -244,5 +244,58 @@ TEST_F(AdaptationTest, AdaptDatasetShapeWithTrueShapePoses) {
   EXPECT_LT(*r.vertex_error_after_cm, *r.vertex_error_before_cm);
 }
 
+TEST_F(AdaptationTest, ObservationsAreBuiltOnceAndGiveTheSameAdaptation) {
+  const Dataset& ds = *dataset_;
+  const std::vector<FrameRecord> gt = ds.LoadGroundTruth();
+  AdaptOptions options;
+  options.selection.num_frames = 2;
+  options.selection.iterations = 1000;
+  options.shape.max_iterations = 40;
+  const AdaptResult plain = AdaptDatasetShape(ds, gt, options);
+
+  AdaptationObservations obs(ds, options.initial_shape, options.frames);
+  const AdaptResult first = AdaptDatasetShape(obs, gt, options);
+  const int n = static_cast<int>(gt.size());
+  // Every candidate without colour, the selected ones again with colour.
+  EXPECT_EQ(obs.builds(), n + 2);
+  EXPECT_EQ(obs.hits(), 0);
+  EXPECT_EQ(obs.size(), n + 2);
+  const AdaptResult second = AdaptDatasetShape(obs, gt, options);
+  EXPECT_EQ(obs.builds(), n + 2);
+  EXPECT_EQ(obs.hits(), n + 2);
+  for (const AdaptResult* r : {&first, &second}) {
+    EXPECT_EQ(r->selected_frames, plain.selected_frames);
+    EXPECT_EQ(r->shape.AsVector(), plain.shape.AsVector());
+    EXPECT_EQ(r->objective_after, plain.objective_after);
+  }
+
+  // A cached frame is the built one (same images, not copies); another
+  // pose of the same frame is built anew.
+  const sq::FullBodyPose pose = gt[0].people[0].full_pose;
+  int seen_a = 0, seen_b = -1;
+  const adapt::AdaptationFrame a = obs.Get(0, pose, /*with_colour=*/false, &seen_a);
+  const adapt::AdaptationFrame b = obs.Get(0, pose, /*with_colour=*/false, &seen_b);
+  EXPECT_GT(seen_a, 0);
+  EXPECT_EQ(seen_b, seen_a);
+  ASSERT_FALSE(a.views.empty());
+  EXPECT_EQ(a.views[0].distance.dt.data, b.views[0].distance.dt.data);
+  sq::FullBodyPose moved = pose;
+  moved[0] += 0.05;
+  const int builds = obs.builds();
+  const adapt::AdaptationFrame c = obs.Get(0, moved, /*with_colour=*/false);
+  EXPECT_EQ(obs.builds(), builds + 1);
+  EXPECT_EQ(c.pose.vector(), moved.vector());
+
+  // Only what was used since the last DropUnused stays.
+  obs.DropUnused();
+  EXPECT_EQ(obs.size(), 1);
+  obs.DropUnused();
+  EXPECT_EQ(obs.size(), 0);
+
+  AdaptOptions other = options;
+  other.initial_shape[sq::PartType::kTorso].a1 *= 1.1;
+  EXPECT_THROW(AdaptDatasetShape(obs, gt, other), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace mvpose

@@ -21,6 +21,24 @@ TEST(PipelineConfig, SetChangesTheFieldAndValuesShowsIt) {
   EXPECT_EQ(c.Values().at("optimise.enabled"), "false");
 }
 
+TEST(PipelineConfig, TextureKeysReachTheTextureCueOptions) {
+  PipelineConfig c;
+  EXPECT_EQ(c.Values().at("texture.rho"), "12.5");
+  c.Set("texture.rho", "5");
+  c.Set("texture.delay", "3");
+  c.Set("texture.alpha", "0.2");
+  c.Set("texture.initial_variance", "0.04");
+  EXPECT_DOUBLE_EQ(c.texture.rho, 5.0);
+  EXPECT_EQ(c.texture.delay, 3);
+  EXPECT_DOUBLE_EQ(c.texture.model.alpha, 0.2);
+  EXPECT_DOUBLE_EQ(c.texture.model.initial_variance, 0.04);
+  EXPECT_TRUE(c.texture.IsValid());
+  c.Set("texture.rho", "-1");  // the key table checks types; the cue checks ranges
+  std::string why;
+  EXPECT_FALSE(c.texture.IsValid(&why));
+  EXPECT_NE(why.find("rho"), std::string::npos) << why;
+}
+
 TEST(PipelineConfig, BadKeysAndValuesAreRefusedWithTheKeyNamed) {
   PipelineConfig c;
   try {

@@ -79,8 +79,7 @@ TEST(Adaptation, DominantPersonRecordsKeepsOnePersonPerFrame) {
   records[1].people = {person(5, 9.0), person(3, 0.1)};  // a false positive first
   records[2].people = {};
   records[3].people = {person(4, 0.2)};  // the tracker lost and found the person
-  double share = 0;
-  const std::vector<FrameRecord> one = DominantPersonRecords(records, &share);
+  const std::vector<FrameRecord> one = DominantPersonRecords(records);
   ASSERT_EQ(one.size(), 3u);
   EXPECT_EQ(one[0].frame, 0);
   EXPECT_EQ(one[1].frame, 1);
@@ -91,7 +90,6 @@ TEST(Adaptation, DominantPersonRecordsKeepsOnePersonPerFrame) {
   }
   EXPECT_DOUBLE_EQ(one[1].people[0].position.x(), 0.1);  // id 3, not the false positive
   EXPECT_DOUBLE_EQ(one[2].people[0].position.x(), 0.2);
-  EXPECT_DOUBLE_EQ(share, 0.5);  // 2 of the 4 records are id 3
   // One of the three frames with people holds two: on-line adaptation
   // skips scenes where this exceeds max_crowded_share.
   EXPECT_DOUBLE_EQ(CrowdedShare(records), 1.0 / 3);
@@ -152,6 +150,49 @@ TEST(Adaptation, OnlineAdaptationRecognisesWithTheAdaptedShape) {
   // Invalid options are refused before any frame.
   options.online_adaptation.every = 0;
   EXPECT_THROW(RunDataset(ds, *fx.model, options), std::invalid_argument);
+}
+
+// Two subjects in every frame: the frames hold several people, so no
+// check adapts (max_crowded_share) and the run goes on with the model's
+// shape.
+TEST(Adaptation, OnlineAdaptationSkipsASceneWithSeveralPeople) {
+  const Fixture& fx = Clean();
+  testing::TempDir dir;
+  SynthOptions so;
+  so.out_dir = dir.path() / "scene";
+  so.frames = 3;
+  so.people = 2;
+  so.seed = 12;
+  so.clutter = 0;
+  so.noise_sigma = 0;
+  so.blur_sigma = 0;
+  so.background_frames = 0;
+  const SynthSummary synth = GenerateScene(so);
+  std::cout << "[ two      ] closest torso distance " << synth.subjects.at(0).min_distance_to_others_m << " m\n";
+  const Dataset ds = Dataset::Open(so.out_dir);
+  RunOptions options;
+  options.out = dir.path() / "poses.jsonl";
+  options.config = LightConfig();
+  options.config.preprocess.max_people = 2;
+  options.mode = RunOptions::Mode::kTrack;
+  options.use_true_masks = true;
+  options.online_adaptation.enabled = true;
+  options.online_adaptation.start = 2;
+  options.online_adaptation.every = 1;
+  options.online_adaptation.frames = 2;
+  const RunSummary summary = RunDataset(ds, *fx.model, options);
+  const std::vector<FrameRecord> records = ReadFrameRecords(options.out);
+  const double crowded = CrowdedShare(records);
+  std::cout << "[ two      ] " << 100 * crowded << " % of the frames hold several people\n"
+            << OnlineAdaptationTable(summary.adaptations);
+  ASSERT_GT(crowded, options.online_adaptation.max_crowded_share);
+  ASSERT_EQ(summary.adaptations.size(), 2u);  // after 2 and 3 frames
+  for (const OnlineAdaptationStep& step : summary.adaptations) {
+    EXPECT_FALSE(step.adapted);
+    EXPECT_TRUE(step.selected_frames.empty());
+    EXPECT_NE(step.note.find("several people"), std::string::npos) << step.note;
+  }
+  EXPECT_EQ(summary.final_shape.AsVector(), fx.model->shape.AsVector());
 }
 
 TEST(Adaptation, SetModelRefusesATreeWithAnotherExemplarScale) {

@@ -49,9 +49,11 @@
 
 #include <array>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -130,6 +132,49 @@ class AdaptationFrameBuilder {
   std::unique_ptr<BackgroundModel> background_;
 };
 
+// The observations of one dataset kept between AdaptDatasetShape calls:
+// the adaptation experiment fits several methods to the same recovered
+// poses, and on-line adaptation selects again among mostly the frames it
+// saw at the last check. One AdaptationFrameBuilder (its background model
+// bootstrapped once) and the frames it built, by dataset frame, colour
+// flag and pose; an entry is used only for the exact pose it was built
+// from. Not thread-safe.
+class AdaptationObservations {
+ public:
+  // As AdaptationFrameBuilder.
+  AdaptationObservations(const Dataset& dataset, const sq::BodyShape& shape,
+                         const AdaptationFrameOptions& options = {});
+
+  // AdaptationFrameBuilder::Build, or a copy of what it returned before for
+  // the same frame, pose and colour flag (the images are shared, not
+  // copied).
+  adapt::AdaptationFrame Get(int frame, const sq::FullBodyPose& pose, bool with_colour = true,
+                             int* seen_views = nullptr);
+  // Forgets every entry that Get has not returned since the last call, so
+  // that memory stays that of one call's frames.
+  void DropUnused();
+
+  const Dataset& dataset() const { return *dataset_; }
+  const sq::BodyShape& shape() const { return shape_; }
+  const AdaptationFrameOptions& options() const { return builder_.options(); }
+  int size() const { return static_cast<int>(entries_.size()); }
+  int hits() const { return hits_; }
+  int builds() const { return builds_; }
+
+ private:
+  struct Entry {
+    sq::FullBodyPose pose;
+    adapt::AdaptationFrame frame;
+    int seen_views = 0;
+    bool used = false;
+  };
+  const Dataset* dataset_;
+  sq::BodyShape shape_;
+  AdaptationFrameBuilder builder_;
+  std::map<std::pair<int, bool>, Entry> entries_;
+  int hits_ = 0, builds_ = 0;
+};
+
 // The best pose of `person_id` (-1: the only person) in every record that
 // has that person, in frame order. Full-body poses (pose_dim 25) are kept;
 // others get StandingPose. Throws std::runtime_error naming `source` for no
@@ -147,9 +192,8 @@ PersonTrack ExtractPersonTrack(const Dataset& dataset, const std::vector<FrameRe
 // One person per frame, with id 0: the person whose id occurs in most
 // records (where a frame has several people), in every frame that has
 // one. For one subject whose tracker id changed when it was lost for a
-// frame. *share (if given) = the fraction of all person records that
-// carried the kept person's id.
-std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records, double* share = nullptr);
+// frame.
+std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records);
 
 // The fraction of the records with people that hold more than one person
 // (0 without any).
@@ -206,6 +250,12 @@ using AdaptProgress = std::function<void(const std::string& stage, int done, int
 // std::invalid_argument for invalid options and std::runtime_error for bad
 // poses (see ExtractPersonTrack) or images.
 AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRecord>& poses,
+                              const AdaptOptions& options, const AdaptProgress& progress = {});
+// The same with the observations of `observations` (its dataset and frame
+// options; options.frames is not used), which keeps the frames this call
+// used (AdaptationObservations::DropUnused). Throws std::invalid_argument
+// when observations.shape() is not options.initial_shape.
+AdaptResult AdaptDatasetShape(AdaptationObservations& observations, const std::vector<FrameRecord>& poses,
                               const AdaptOptions& options, const AdaptProgress& progress = {});
 
 // The recognition model of `shape` from `model`, whose tree was built for

@@ -52,6 +52,10 @@ struct PipelineConfig {
   // the delay of the final decision, the detections entering the trellis
   // and the predictions per frame (tracking.md §3-4).
   TrackerOptions tracker;
+  // The texture cue of `mvpose run` (texture_cue.h; used when the tree's
+  // likelihoods hold texture classes): rho of (A5), the frames learned
+  // before it counts, alpha and sigma_0^2 of (A2)/(A3).
+  TextureCueOptions texture;
 
   // The keys Set() and FromJson() accept, each with its current value.
   std::map<std::string, std::string> Values() const;
@@ -257,8 +261,8 @@ struct RunOptions {
   // line from each frame's rank-1 pose (the best trajectory's when
   // tracking), when the model has learned texture classes; false =
   // shape only (--no-texture).
+  // Its options are PipelineConfig::texture.
   bool texture = true;
-  TextureCueOptions texture_options;
   int candidates = 0;         // --candidates K
   int first_frame = -1, num_frames = -1;  // -1 = the whole dataset
   int frame_step = 1;                     // recover every frame_step-th frame (all are pre-processed)
