@@ -4,8 +4,10 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <tbb/global_control.h>
@@ -43,6 +45,8 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     int max_candidates = 0;
     bool true_masks = false;
     bool select_only = false;
+    std::string overlay;
+    int overlay_height = 360;
     int threads = 0;
   };
   auto a = std::make_shared<Args>();
@@ -77,6 +81,13 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
       ->capture_default_str();
   cmd->add_flag("--true-masks", a->true_masks, "Use the dataset's true foreground masks (diagnostics)");
   cmd->add_flag("--select-only", a->select_only, "Only select the frames; write the initial shape");
+  cmd->add_option("--overlay", a->overlay,
+                  "Write DIR/frame_<F>.png per selected frame: every view cut to the person, with the model "
+                  "before (grey) and after (magenta) the fit, and the ground truth (green) when the dataset "
+                  "has it");
+  cmd->add_option("--overlay-height", a->overlay_height, "Height of each view in the overlays (pixels)")
+      ->capture_default_str()
+      ->check(CLI::Range(64, 4000));
   cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
 
   *run = [a]() {
@@ -129,11 +140,20 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     else if (r.vertex_error_before_cm) {
       std::cout << "model vertex error to the subject's shape: " << Fixed(*r.vertex_error_before_cm, 2) << " cm\n";
     }
+    std::vector<std::pair<std::string, sq::BodyShape>> shapes = {{"initial", r.initial_shape}};
+    if (r.adapted) shapes.emplace_back("adapted", r.shape);
+    if (const std::optional<sq::BodyShape> truth = SubjectShapeOfPerson(dataset, r.person_id))
+      shapes.emplace_back("subject (ground truth)", *truth);
+    std::cout << BodyDimensionsTable(shapes);
     std::cout << "time: observations " << Fixed(r.frames_seconds, 1) << " s, selection "
               << Fixed(r.selection_seconds, 2) << " s (contours and lattice transforms "
               << Fixed(r.selection.precompute_seconds, 2) << " s, search " << Fixed(r.selection.search_seconds, 3)
               << " s), adaptation " << Fixed(r.adaptation_seconds, 1) << " s\n";
     Progress("wrote " + a->out);
+    if (!a->overlay.empty()) {
+      const std::vector<fs::path> files = WriteAdaptationOverlays(dataset, r, a->overlay, a->overlay_height);
+      Progress("wrote " + std::to_string(files.size()) + " overlays to " + a->overlay);
+    }
     return 0;
   };
   return cmd;

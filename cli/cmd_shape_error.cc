@@ -8,6 +8,7 @@
 
 #include "commands.h"
 #include "mvpose/adapt/anthropometry.h"
+#include "mvpose/adaptation.h"
 #include "mvpose/sq/body.h"
 #include "mvpose/sq/metrics.h"
 
@@ -41,7 +42,8 @@ CLI::App* AddShapeErrorCommand(CLI::App& app, Runner* run) {
       "distance between corresponding surface vertices (a fixed 10-degree (u, v) grid per part)\n"
       "with both shapes in the canonical pose (upright, arms stretched laterally, legs straight).\n"
       "Prints the error over the 9 upper-body parts (Q11, as in the reference's Table 5.5) and\n"
-      "over all 15 parts, in cm. A shape is a body shape JSON file (as written by\n"
+      "over all 15 parts, in cm, then the body dimensions of both (limb lengths, head and torso\n"
+      "extents, cm). A shape is a body shape JSON file (as written by\n"
       "`mvpose adapt`) or the word `generic` for the built-in generic model.");
   cmd->add_option("a", args->a, "First shape: a body shape JSON file or `generic`")->required();
   cmd->add_option("b", args->b, "Second shape: a body shape JSON file or `generic`")->required();
@@ -52,6 +54,7 @@ CLI::App* AddShapeErrorCommand(CLI::App& app, Runner* run) {
     const double full = adapt::ShapeVertexError(a, b);
     std::printf("model vertex error, upper body (9 parts): %.2f cm\n", 100 * upper);
     std::printf("model vertex error, full body (15 parts): %.2f cm\n", 100 * full);
+    std::printf("\n%s", BodyDimensionsTable({{args->a, a}, {args->b, b}}).c_str());
     return 0;
   };
   return cmd;

@@ -123,6 +123,14 @@ bool ShapeBounds::IsValid(std::string* why) const {
   return true;
 }
 
+std::string_view AnthropometricDimensionName(int index) {
+  static constexpr std::array<std::string_view, kNumAnthropometricDims> kNames = {
+      "upper arm length", "lower arm length", "thigh length", "shank length", "head breadth",
+      "head length",      "head height",      "torso breadth", "torso depth", "torso height"};
+  if (index < 0 || index >= kNumAnthropometricDims) return "?";
+  return kNames[index];
+}
+
 std::string ShapeParameterName(int index) {
   static constexpr const char* kParamNames[kP] = {"a1", "a2", "a3", "e1", "e2", "tx", "ty"};
   if (index < 0 || index >= sq::BodyShape::kNumParams) {

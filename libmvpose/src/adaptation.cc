@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstdint>
 #include <cmath>
 #include <limits>
@@ -12,9 +13,12 @@
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
 
+#include "mvpose/adapt/anthropometry.h"
 #include "mvpose/adapt/contour_objective.h"
 #include "mvpose/adapt/texture_model.h"
 #include "mvpose/exemplar/edge_point.h"
+#include "mvpose/overlay.h"
+#include "mvpose/plot.h"
 #include "mvpose/sq/kinematics.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/sq/superquadric.h"
@@ -426,6 +430,75 @@ AdaptResult AdaptDatasetShape(AdaptationObservations& observations, const std::v
     result.vertex_error_after_cm = 100 * sq::ModelVertexError(result.shape, *truth);
   }
   return result;
+}
+
+std::vector<std::filesystem::path> WriteAdaptationOverlays(const Dataset& dataset, const AdaptResult& result,
+                                                           const std::filesystem::path& out_dir, int view_height) {
+  const std::size_t n = result.selected_frames.size();
+  if (result.initial_poses.size() != n || result.poses.size() != n)
+    throw std::invalid_argument("WriteAdaptationOverlays: the result's poses do not match its selected frames");
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec) throw std::runtime_error(out_dir.string() + ": cannot create the folder: " + ec.message());
+  const OverlayModels truth_models = OverlayModels::ForDataset(dataset);
+  sq::RaycasterOptions rc;
+  rc.mesh_spacing = 0.01;
+  const sq::Raycaster before_model(result.initial_shape, rc);
+  const sq::Raycaster after_model(result.shape, rc);
+  std::map<int, const FrameRecord*> truth_of;
+  const std::vector<FrameRecord> truth = dataset.HasGroundTruth() ? dataset.LoadGroundTruth() : std::vector<FrameRecord>{};
+  for (const FrameRecord& r : truth) truth_of[r.frame] = &r;
+  std::vector<std::filesystem::path> written;
+  for (std::size_t i = 0; i < n; ++i) {
+    const int f = result.selected_frames[i];
+    std::vector<OverlayLayer> layers;
+    if (const auto it = truth_of.find(f); it != truth_of.end()) {
+      OverlayLayer& l = layers.emplace_back();
+      l.source = OverlaySource::kGroundTruth;
+      l.marks = false;
+      for (const PersonRecord& p : it->second->people) {
+        l.people.push_back(p);
+        l.models.push_back(&truth_models.ForGroundTruth(p.id));
+      }
+    }
+    auto layer = [&](OverlaySource source, const sq::Raycaster& model, const sq::FullBodyPose& pose) {
+      OverlayLayer& l = layers.emplace_back();
+      l.source = source;
+      l.marks = false;
+      l.people.push_back(PersonRecord::FromModel(result.person_id, pose, sq::PoseBody(model.shape(), pose)));
+      l.models.push_back(&model);
+    };
+    layer(OverlaySource::kBeforeAdaptation, before_model, result.initial_poses[i]);
+    if (result.adapted) layer(OverlaySource::kAdapted, after_model, result.poses[i]);
+    char note[48];
+    std::snprintf(note, sizeof note, "(%zu of %zu)", i + 1, n);
+    const std::filesystem::path path = out_dir / FrameFileName(f);
+    WriteImageFile(path, RenderOverlayLayers(dataset, f, layers, 1.0, note, view_height));
+    written.push_back(path);
+  }
+  return written;
+}
+
+std::string BodyDimensionsTable(const std::vector<std::pair<std::string, sq::BodyShape>>& shapes) {
+  std::string out = "| body dimension (cm) |";
+  std::string rule = "|---|";
+  std::vector<adapt::AnthropometricVector> dims;
+  for (const auto& [label, shape] : shapes) {
+    out += " " + label + " |";
+    rule += "---|";
+    dims.push_back(adapt::AnthropometricDimensions(shape));
+  }
+  out += "\n" + rule + "\n";
+  for (int d = 0; d < adapt::kNumAnthropometricDims; ++d) {
+    out += "| " + std::string(adapt::AnthropometricDimensionName(d)) + " |";
+    for (const adapt::AnthropometricVector& y : dims) {
+      char cell[32];
+      std::snprintf(cell, sizeof cell, " %.1f |", 100 * y[d]);
+      out += cell;
+    }
+    out += "\n";
+  }
+  return out;
 }
 
 std::vector<FrameRecord> DominantPersonRecords(const std::vector<FrameRecord>& records) {

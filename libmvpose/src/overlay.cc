@@ -38,7 +38,8 @@ const std::vector<std::pair<sq::Location, sq::Location>>& LocationEdges() {
 int Thickness(const cv::Mat& image) { return image.cols >= 500 ? 2 : 1; }
 
 void DrawPerson(cv::Mat* image, const sq::Camera& camera, const sq::View& view,
-                const sq::Raycaster& raycaster, const PersonRecord& person, OverlaySource source) {
+                const sq::Raycaster& raycaster, const PersonRecord& person, OverlaySource source,
+                bool marks = true) {
   cv::Mat& img = *image;
   const cv::Scalar colour = OverlayColour(source);
   const int thick = Thickness(img);
@@ -88,6 +89,7 @@ void DrawPerson(cv::Mat* image, const sq::Camera& camera, const sq::View& view,
       }
     }
   }
+  if (!marks) return;
   const int radius = thick + 2;
   for (int l = 0; l < sq::kNumLocations; ++l) {
     cv::Point2d p;
@@ -117,10 +119,45 @@ void CheckImage(const cv::Mat* image, const sq::Camera& camera) {
   }
 }
 
-std::string FrameFileName(int frame) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "frame_%06d.png", frame);
-  return buf;
+// The part of `img` around the people of `layers` (their joints and
+// locations projected, 40 % margin, at least 3:4 wide), scaled to `height`
+// rows; the whole image when no person projects into it.
+cv::Mat CropToPeople(const cv::Mat& img, const sq::Camera& camera, const std::vector<OverlayLayer>& layers,
+                     int height) {
+  double x0 = 1e18, y0 = 1e18, x1 = -1e18, y1 = -1e18;
+  auto add = [&](const Eigen::Vector3d& X) {
+    Eigen::Vector2d p;
+    if (!camera.Project(X, &p) || !p.allFinite()) return;
+    if (p.x() < 0 || p.y() < 0 || p.x() >= img.cols || p.y() >= img.rows) return;
+    x0 = std::min(x0, p.x());
+    y0 = std::min(y0, p.y());
+    x1 = std::max(x1, p.x());
+    y1 = std::max(y1, p.y());
+  };
+  for (const OverlayLayer& layer : layers)
+    for (std::size_t i = 0; i < layer.people.size(); ++i) {
+      const PersonRecord& person = layer.people[i];
+      for (const Eigen::Vector3d& l : person.locations) add(l);
+      if (person.pose_dim > 0) {
+        const sq::PosedBody body = sq::PoseBody(layer.models[i]->shape(), person.full_pose);
+        for (int j = 0; j < sq::kNumJoints; ++j) add(body.JointOf(static_cast<sq::Joint>(j)));
+      }
+    }
+  cv::Mat out = img;
+  if (x1 >= x0 && y1 >= y0) {
+    const double cx = 0.5 * (x0 + x1), cy = 0.5 * (y0 + y1);
+    const double h = std::max(32.0, 1.4 * (y1 - y0));
+    const double w = std::max(0.75 * h, 1.3 * (x1 - x0));
+    cv::Rect box(static_cast<int>(std::floor(cx - 0.5 * w)), static_cast<int>(std::floor(cy - 0.5 * h)),
+                 static_cast<int>(std::ceil(w)), static_cast<int>(std::ceil(h)));
+    box &= cv::Rect(0, 0, img.cols, img.rows);
+    if (box.width > 0 && box.height > 0) out = img(box);
+  }
+  cv::Mat scaled;
+  const double f = static_cast<double>(height) / out.rows;
+  cv::resize(out, scaled, cv::Size(std::max(1, static_cast<int>(std::lround(out.cols * f))), height), 0, 0,
+             f < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  return scaled;
 }
 
 const FrameRecord* FindFrame(const std::map<int, const FrameRecord*>& by_frame, int frame) {
@@ -130,14 +167,33 @@ const FrameRecord* FindFrame(const std::map<int, const FrameRecord*>& by_frame, 
 
 }  // namespace
 
+std::string FrameFileName(int frame) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "frame_%06d.png", frame);
+  return buf;
+}
+
 cv::Scalar OverlayColour(OverlaySource source) {
   // BGR: ground truth green, estimate orange (distinguishable for the
-  // common colour-vision deficiencies by brightness as well as hue).
-  return source == OverlaySource::kGroundTruth ? cv::Scalar(90, 220, 40) : cv::Scalar(20, 120, 255);
+  // common colour-vision deficiencies by brightness as well as hue); the
+  // model before adaptation light grey, the adapted one magenta.
+  switch (source) {
+    case OverlaySource::kGroundTruth: return cv::Scalar(90, 220, 40);
+    case OverlaySource::kEstimate: return cv::Scalar(20, 120, 255);
+    case OverlaySource::kBeforeAdaptation: return cv::Scalar(200, 200, 200);
+    case OverlaySource::kAdapted: return cv::Scalar(230, 60, 230);
+  }
+  return cv::Scalar(255, 255, 255);
 }
 
 std::string OverlayLabel(OverlaySource source) {
-  return source == OverlaySource::kGroundTruth ? "ground truth" : "estimate";
+  switch (source) {
+    case OverlaySource::kGroundTruth: return "ground truth";
+    case OverlaySource::kEstimate: return "estimate";
+    case OverlaySource::kBeforeAdaptation: return "before adaptation";
+    case OverlaySource::kAdapted: return "adapted";
+  }
+  return "?";
 }
 
 void DrawPersonOverlay(cv::Mat* image, const sq::Camera& camera, const sq::Raycaster& raycaster,
@@ -246,10 +302,17 @@ cv::Mat DrawPreprocessingOverlay(const std::vector<cv::Mat>& images, const Frame
   return out;
 }
 
-cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord* ground_truth,
-                           const FrameRecord* estimate, const OverlayModels& models, double scale,
-                           const std::string& note) {
+cv::Mat RenderOverlayLayers(const Dataset& dataset, int frame, const std::vector<OverlayLayer>& layers,
+                            double scale, const std::string& note, int crop_height) {
   if (!(scale >= 0.1 && scale <= 4)) throw std::invalid_argument("overlay scale: expected 0.1 .. 4");
+  if (crop_height < 0 || crop_height > 4000) throw std::invalid_argument("overlay crop height: expected 0 .. 4000");
+  for (const OverlayLayer& layer : layers) {
+    if (layer.models.size() != layer.people.size())
+      throw std::invalid_argument("overlay layer: " + std::to_string(layer.people.size()) + " people but " +
+                                  std::to_string(layer.models.size()) + " models");
+    for (const sq::Raycaster* m : layer.models)
+      if (m == nullptr) throw std::invalid_argument("overlay layer: a person without a model");
+  }
   std::vector<cv::Mat> views;
   for (int c = 0; c < dataset.NumCameras(); ++c) {
     const sq::Camera& full = dataset.calibration().cameras[c];
@@ -262,16 +325,10 @@ cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord*
     // Dim the photo a little so that the drawing stands out.
     img.convertTo(img, -1, 0.75, 0);
     const sq::View view = sq::View::Perspective(camera);
-    if (ground_truth) {
-      for (const PersonRecord& p : ground_truth->people) {
-        DrawPerson(&img, camera, view, models.ForGroundTruth(p.id), p, OverlaySource::kGroundTruth);
-      }
-    }
-    if (estimate) {
-      for (const PersonRecord& p : estimate->people) {
-        DrawPerson(&img, camera, view, *models.estimate, p, OverlaySource::kEstimate);
-      }
-    }
+    for (const OverlayLayer& layer : layers)
+      for (std::size_t i = 0; i < layer.people.size(); ++i)
+        DrawPerson(&img, camera, view, *layer.models[i], layer.people[i], layer.source, layer.marks);
+    if (crop_height > 0) img = CropToPeople(img, camera, layers, crop_height);
     cv::putText(img, camera.name(), {6, img.rows - 8}, kFont, 0.5, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
     cv::putText(img, camera.name(), {6, img.rows - 8}, kFont, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
     views.push_back(img);
@@ -280,12 +337,35 @@ cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord*
   cv::Mat joined = JoinViews(std::move(views), cv::Scalar(0, 0, 0), 2, cv::Scalar(25, 25, 25));
   cv::copyMakeBorder(joined, joined, kTitleBar, 0, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(25, 25, 25));
   std::vector<OverlaySource> sources;
-  if (ground_truth) sources.push_back(OverlaySource::kGroundTruth);
-  if (estimate) sources.push_back(OverlaySource::kEstimate);
+  for (const OverlayLayer& layer : layers)
+    if (std::find(sources.begin(), sources.end(), layer.source) == sources.end()) sources.push_back(layer.source);
   std::string title = "frame " + std::to_string(frame);
   if (!note.empty()) title += "   " + note;
   DrawOverlayLegend(&joined, title, sources);
   return joined;
+}
+
+cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord* ground_truth,
+                           const FrameRecord* estimate, const OverlayModels& models, double scale,
+                           const std::string& note) {
+  std::vector<OverlayLayer> layers;
+  if (ground_truth) {
+    OverlayLayer& l = layers.emplace_back();
+    l.source = OverlaySource::kGroundTruth;
+    for (const PersonRecord& p : ground_truth->people) {
+      l.people.push_back(p);
+      l.models.push_back(&models.ForGroundTruth(p.id));
+    }
+  }
+  if (estimate) {
+    OverlayLayer& l = layers.emplace_back();
+    l.source = OverlaySource::kEstimate;
+    for (const PersonRecord& p : estimate->people) {
+      l.people.push_back(p);
+      l.models.push_back(models.estimate.get());
+    }
+  }
+  return RenderOverlayLayers(dataset, frame, layers, scale, note);
 }
 
 bool RenderOptions::IsValid(std::string* why) const {

@@ -6,11 +6,16 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
+#include "mvpose/adapt/anthropometry.h"
 #include "mvpose/adapt/contour_objective.h"
+#include "mvpose/overlay.h"
 #include "mvpose/sq/kinematics.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
@@ -295,6 +300,60 @@ TEST_F(AdaptationTest, ObservationsAreBuiltOnceAndGiveTheSameAdaptation) {
   AdaptOptions other = options;
   other.initial_shape[sq::PartType::kTorso].a1 *= 1.1;
   EXPECT_THROW(AdaptDatasetShape(obs, gt, other), std::invalid_argument);
+}
+
+TEST_F(AdaptationTest, OverlaysShowTheModelBeforeAndAfterOnEverySelectedFrame) {
+  const Dataset& ds = *dataset_;
+  const std::vector<FrameRecord> gt = ds.LoadGroundTruth();
+  AdaptOptions options;
+  options.selection.num_frames = 2;
+  options.selection.iterations = 500;
+  options.shape.max_iterations = 20;
+  const AdaptResult r = AdaptDatasetShape(ds, gt, options);
+  ASSERT_TRUE(r.adapted);
+  testing::TempDir out;
+  const std::vector<fs::path> files = WriteAdaptationOverlays(ds, r, out.path() / "overlays", 200);
+  ASSERT_EQ(files.size(), r.selected_frames.size());
+  const cv::Scalar adapted = OverlayColour(OverlaySource::kAdapted);
+  const cv::Scalar before = OverlayColour(OverlaySource::kBeforeAdaptation);
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    EXPECT_EQ(files[i].filename().string(), FrameFileName(r.selected_frames[i]));
+    const cv::Mat img = cv::imread(files[i].string(), cv::IMREAD_COLOR);
+    ASSERT_FALSE(img.empty()) << files[i];
+    EXPECT_EQ(img.rows, 200 + 30);  // views cut to 200 rows under the title bar
+    EXPECT_LT(img.cols, static_cast<int>(ds.calibration().cameras.size()) * 200);  // cut to the person
+    // Both models' outlines are drawn (exact colours: outlines are set
+    // pixel by pixel).
+    auto count = [&](const cv::Scalar& colour) {
+      cv::Mat mask;
+      cv::inRange(img, colour, colour, mask);
+      return cv::countNonZero(mask);
+    };
+    EXPECT_GT(count(adapted), 50) << files[i];
+    EXPECT_GT(count(before), 50) << files[i];
+  }
+  // A layer whose models do not match its people is refused.
+  OverlayLayer bad;
+  bad.people.push_back(gt[0].people[0]);
+  EXPECT_THROW(RenderOverlayLayers(ds, 0, {bad}), std::invalid_argument);
+}
+
+TEST(BodyDimensions, TableHoldsEveryDimensionOfEveryShapeInCm) {
+  sq::BodyShape longer = sq::BodyShape::Generic();
+  longer[sq::PartType::kLowerArm].a3 += 0.01;  // lower arm length = 2 a3: +2 cm
+  const std::string table = BodyDimensionsTable({{"generic", sq::BodyShape::Generic()}, {"longer", longer}});
+  const adapt::AnthropometricVector g = adapt::AnthropometricDimensions(sq::BodyShape::Generic());
+  for (int d = 0; d < adapt::kNumAnthropometricDims; ++d) {
+    const std::string name(adapt::AnthropometricDimensionName(d));
+    const std::size_t row = table.find("| " + name + " |");
+    ASSERT_NE(row, std::string::npos) << name;
+    const std::string line = table.substr(row, table.find('\n', row) - row);
+    char expected[64];
+    const double l = 100 * g[d] + (d == adapt::anthropometric_index::kLowerArmLength ? 2.0 : 0.0);
+    std::snprintf(expected, sizeof expected, "| %.1f | %.1f |", 100 * g[d], l);
+    EXPECT_NE(line.find(expected), std::string::npos) << line << " expected " << expected;
+  }
+  EXPECT_NE(table.find("| generic | longer |"), std::string::npos) << table;
 }
 
 }  // namespace

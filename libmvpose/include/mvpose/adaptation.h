@@ -48,6 +48,7 @@
 #pragma once
 
 #include <array>
+#include <filesystem>
 #include <functional>
 #include <map>
 #include <memory>
@@ -257,6 +258,23 @@ AdaptResult AdaptDatasetShape(const Dataset& dataset, const std::vector<FrameRec
 // when observations.shape() is not options.initial_shape.
 AdaptResult AdaptDatasetShape(AdaptationObservations& observations, const std::vector<FrameRecord>& poses,
                               const AdaptOptions& options, const AdaptProgress& progress = {});
+
+// Pictures of an adaptation: OUT/frame_<F>.png for every selected frame F
+// of `result` (of `dataset`), every view cut to the person and scaled to
+// `view_height` rows, with the outline and skeleton of the model before
+// the fit (result.initial_shape in result.initial_poses), after it
+// (result.shape in result.poses) and the dataset's ground truth of that
+// frame when it has one (subjects drawn with their shapes). Returns the
+// files written (each written to a temporary name, then renamed). Throws
+// std::runtime_error for unreadable images or an unwritable folder.
+std::vector<std::filesystem::path> WriteAdaptationOverlays(const Dataset& dataset, const AdaptResult& result,
+                                                           const std::filesystem::path& out_dir,
+                                                           int view_height = 360);
+
+// The body dimensions of (S9) (adapt::AnthropometricDimensions) of several
+// shapes as a Markdown table in cm, one column per (label, shape): limb
+// lengths, head and torso extents.
+std::string BodyDimensionsTable(const std::vector<std::pair<std::string, sq::BodyShape>>& shapes);
 
 // The recognition model of `shape` from `model`, whose tree was built for
 // another shape (step 3 of the three-step procedure, and the on-line

@@ -29,9 +29,15 @@ namespace mvpose {
 // the pairs from kLeftHip on exist only for full-body poses).
 const std::vector<std::pair<sq::Joint, sq::Joint>>& SkeletonEdges();
 
-enum class OverlaySource { kGroundTruth, kEstimate };
+// kBeforeAdaptation / kAdapted: a shape adaptation's model before and after
+// the fit (WriteAdaptationOverlays in adaptation.h).
+enum class OverlaySource { kGroundTruth, kEstimate, kBeforeAdaptation, kAdapted };
 
-// BGR colour and legend name of a source ("ground truth", "estimate").
+// The file name of a frame's overlay: "frame_000042.png".
+std::string FrameFileName(int frame);
+
+// BGR colour and legend name of a source ("ground truth", "estimate",
+// "before adaptation", "adapted").
 cv::Scalar OverlayColour(OverlaySource source);
 std::string OverlayLabel(OverlaySource source);
 
@@ -71,6 +77,24 @@ struct OverlayModels {
 cv::Mat RenderFrameOverlay(const Dataset& dataset, int frame, const FrameRecord* ground_truth,
                            const FrameRecord* estimate, const OverlayModels& models,
                            double scale = 1.0, const std::string& note = {});
+
+// People drawn in one colour, each with its model (models[i] draws
+// people[i]; the models must outlive the call).
+struct OverlayLayer {
+  OverlaySource source = OverlaySource::kEstimate;
+  std::vector<PersonRecord> people;
+  std::vector<const sq::Raycaster*> models;
+  bool marks = true;  // dots at the 8 locations and the id label
+};
+
+// Every view of `frame` side by side (scaled by `scale`) with the layers
+// drawn in order, a title bar naming the frame (and `note`) and a legend of
+// the layers' sources. crop_height > 0: each view is cut to the people
+// drawn (a margin of 40 % around their joints) and scaled to crop_height
+// rows. Throws std::invalid_argument for a scale outside 0.1 .. 4, a crop
+// height outside 0 .. 4000 or a layer whose models do not match its people.
+cv::Mat RenderOverlayLayers(const Dataset& dataset, int frame, const std::vector<OverlayLayer>& layers,
+                            double scale = 1.0, const std::string& note = {}, int crop_height = 0);
 
 struct RenderOptions {
   std::filesystem::path out_dir;

@@ -87,6 +87,10 @@ struct ShapeBounds {
   bool IsValid(std::string* why = nullptr) const;
 };
 
+// The name of body dimension i (0 .. kNumAnthropometricDims - 1), e.g.
+// "upper arm length"; "?" outside.
+std::string_view AnthropometricDimensionName(int index);
+
 // The name of shape parameter i, e.g. "upper_arm.a3".
 std::string ShapeParameterName(int index);
 
