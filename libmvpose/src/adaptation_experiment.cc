@@ -110,6 +110,8 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       throw std::runtime_error(held.dataset.string() + ": " + std::to_string(info.num_frames) +
                                " frames are too few for a training and a test part of at least 2 frames");
     scene.generic_vertex_error_cm = 100 * sq::ModelVertexError(generic.shape, *subject);
+    scene.generic_shape = generic.shape;
+    scene.subject_shape = *subject;
     const fs::path dir = options.out_dir / scene.name;
     fs::create_directories(dir);
 
@@ -313,6 +315,8 @@ std::string AdaptationExperimentReport::ToMarkdown() const {
         << Fixed(sh.adaptation_seconds) << " |\n";
     }
   }
+  s << "\nObservations (edge maps and distance transforms of the training frames) are built once per scene, so the "
+       "first row of a scene carries their time.\n";
   // Means over scenes per method (random: over its repetitions as well).
   std::vector<std::string> methods;
   std::map<std::string, std::vector<const AdaptationExperimentShape*>> by_method;
@@ -347,6 +351,17 @@ std::string AdaptationExperimentReport::ToMarkdown() const {
       const double mean = v / n, sd = std::sqrt(std::max(0.0, v2 / n - mean * mean));
       s << "| " << m << " | " << Cell(PoolEvaluations(inputs)) << " | " << Fixed(mean, 2) << " (" << Fixed(sd, 2)
         << ") | " << Fixed(t / n) << " |\n";
+    }
+  }
+
+  if (!scenes.empty()) {
+    s << "\n### Body dimensions (cm) per scene\n\nThe dimensions of the anthropometric prior (S9): the generic "
+         "model, the subject's true shape and each adapted shape.\n";
+    for (const AdaptationExperimentScene& sc : scenes) {
+      std::vector<std::pair<std::string, sq::BodyShape>> columns = {{"generic", sc.generic_shape},
+                                                                    {"subject", sc.subject_shape}};
+      for (const AdaptationExperimentShape& sh : sc.shapes) columns.emplace_back(sh.label, sh.shape);
+      s << "\n" << sc.name << ":\n\n" << BodyDimensionsTable(columns);
     }
   }
 

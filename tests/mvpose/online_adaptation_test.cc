@@ -290,6 +290,10 @@ TEST(AdaptationExperiment, EachRowIsTheEvaluationOfTheFileItWrote) {
   text << table.rdbuf();
   for (const char* label : {"ours+lbfgs", "random-1of2", "Pooled over the scenes' test parts"})
     EXPECT_NE(text.str().find(label), std::string::npos) << label;
+  // The body dimensions of the shapes as written.
+  std::vector<std::pair<std::string, sq::BodyShape>> columns = {{"generic", fx.model->shape}, {"subject", subject}};
+  for (const AdaptationExperimentShape& sh : scene.shapes) columns.emplace_back(sh.label, sq::ReadBodyShape(sh.file));
+  EXPECT_NE(text.str().find(BodyDimensionsTable(columns)), std::string::npos) << text.str();
 
   // A generic recovery that is not there, an invalid split.
   AdaptationExperimentOptions bad = options;

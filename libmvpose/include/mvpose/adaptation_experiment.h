@@ -111,6 +111,7 @@ struct AdaptationExperimentScene {
   std::string motion;
   int train_first = 0, train_end = 0, test_end = 0;  // frames [train_first, train_end), [train_end, test_end)
   double generic_vertex_error_cm = 0;                // the generic model to the subject's shape
+  sq::BodyShape generic_shape, subject_shape;        // the recogniser's and the subject's
   EvaluationResult generic_train;                    // the generic recovery of the training part
   std::vector<AdaptationExperimentShape> shapes;
   std::vector<AdaptationExperimentRecovery> recoveries;
