@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <functional>
 #include <chrono>
+#include <deque>
 #include <tuple>
 #include <cmath>
 #include <fstream>
@@ -110,6 +111,9 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"texture.delay", &c.texture.delay},
       {"texture.alpha", &c.texture.model.alpha},
       {"texture.initial_variance", &c.texture.model.initial_variance},
+      {"texture.orientation_speed", &c.texture.orientation_speed},
+      {"texture.orientation_frames", &c.texture.orientation_frames},
+      {"texture.orientation_max_angle_deg", &c.texture.orientation_max_angle_deg},
       {"tracker.emission", Choice(&c.tracker.emission, {{"likelihood", TrackerOptions::Emission::kLikelihood},
                                                         {"probability", TrackerOptions::Emission::kProbability}})},
   };
@@ -696,6 +700,9 @@ struct TrackedPerson {
   Eigen::Vector3d foot = Eigen::Vector3d::Zero();
   int last_frame = -1;
   std::vector<sq::UpperBodyPose> predictions;  // for last_frame + 1
+  // (frame, torso centre of the best state), the last frames: the motion
+  // of TextureCueOptions::orientation_speed.
+  std::deque<std::pair<int, Eigen::Vector3d>> torso_history;
 };
 
 // The records of one output file, rewritten (atomically) after every frame.
@@ -906,9 +913,10 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
   const bool use_texture = options.texture && model.has_texture_classes;
   if (use_texture) config.preprocess.keep_colour_crop = true;
   Recogniser rec(model, dataset.calibration(), config);
+  const TextureCueOptions& texture_options = config.texture;
   std::shared_ptr<TextureCue> texture;
   if (use_texture) {
-    texture = std::make_shared<TextureCue>(model.shape, options.config.texture);
+    texture = std::make_shared<TextureCue>(model.shape, texture_options);
     texture->SetClasses(model.likelihoods);
     rec.render_verifier().AddCue(texture);
   }
@@ -975,6 +983,9 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
         if (tr.last_frame == f - 1 && !tr.predictions.empty()) predicted = rec.VerifyPoses(frame, tr.predictions);
         if (observer && !predicted.empty()) observer("predictions", person, predicted);
         if (tr.detections_only) det_outputs[blob] = tr.detections_only->AddFrame(f, result->ranked, {});
+        // The cascade's own list, for a texture learned facing the motion.
+        std::vector<Hypothesis> detected;
+        if (texture && texture_options.orientation_speed > 0) detected = result->ranked;
         TrackerOutput out = tr.tracker->AddFrame(f, result->ranked, std::move(predicted));
         tr.foot = result->blob.foot_point;
         tr.last_frame = f;
@@ -984,8 +995,28 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
           if (observer) observer("tracking", person, result->ranked);
         }
         outputs[blob] = std::move(out);
-        // Texture (adapt.md A4): learned from the best trajectory's state.
-        if (texture && !result->ranked.empty()) texture->Learn(frame, result->ranked.front().pose);
+        // Texture (adapt.md A4): learned from the best trajectory's state,
+        // or while the person moves, from the best state facing the motion.
+        if (texture && !result->ranked.empty()) {
+          const Hypothesis* learn = &result->ranked.front();
+          if (texture_options.orientation_speed > 0) {
+            for (Hypothesis& h : result->ranked) FillLocations(active->shape, &h);
+            for (Hypothesis& h : detected) FillLocations(active->shape, &h);
+            const Eigen::Vector3d torso = learn->locations[static_cast<int>(sq::Location::kTorsoCentre)];
+            auto& history = tr.torso_history;
+            while (!history.empty() && history.front().first < f - texture_options.orientation_frames)
+              history.pop_front();
+            if (!history.empty() && history.front().first == f - texture_options.orientation_frames) {
+              Eigen::Vector3d motion = torso - history.front().second;
+              motion.z() = 0;
+              if (motion.norm() >= texture_options.orientation_speed * texture_options.orientation_frames)
+                learn = TexturePoseFacingMotion({&result->ranked, &detected}, *learn, motion,
+                                                texture_options.orientation_max_angle_deg);
+            }
+            history.emplace_back(f, torso);
+          }
+          if (learn) texture->Learn(frame, learn->pose);
+        }
       };
     } else if (texture) {
       hook = [&](const PersonFrame& frame, PersonResult* result) {

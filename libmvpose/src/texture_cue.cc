@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <mutex>
+#include <numbers>
 #include <random>
 #include <sstream>
 #include <stdexcept>
@@ -11,7 +12,9 @@
 
 #include <tbb/enumerable_thread_specific.h>
 
+#include "mvpose/sq/kinematics.h"
 #include "mvpose/sq/metrics.h"
+#include "mvpose/tracking/transition_model.h"
 
 namespace mvpose {
 
@@ -31,10 +34,35 @@ bool TextureCueOptions::IsValid(std::string* why) const {
   if (!(std::isfinite(association_distance) && association_distance > 0))
     return fail("association_distance must be finite and > 0");
   if (max_people < 1) return fail("max_people must be >= 1");
+  if (!(std::isfinite(orientation_speed) && orientation_speed >= 0))
+    return fail("orientation_speed must be finite and >= 0");
+  if (orientation_frames < 1) return fail("orientation_frames must be >= 1");
+  if (!(orientation_max_angle_deg > 0 && orientation_max_angle_deg <= 180))
+    return fail("orientation_max_angle_deg must be in (0, 180]");
   std::string inner;
   if (!model.IsValid(&inner)) return fail(inner);
   if (!surface.IsValid(&inner)) return fail(inner);
   return true;
+}
+
+const Hypothesis* TexturePoseFacingMotion(const std::vector<const std::vector<Hypothesis>*>& lists,
+                                          const Hypothesis& reference, const Eigen::Vector3d& motion,
+                                          double max_angle_deg) {
+  constexpr int kTorso = static_cast<int>(sq::Location::kTorsoCentre);
+  const double max_angle = max_angle_deg * std::numbers::pi / 180.0;
+  const Eigen::Vector3d& centre = reference.locations[kTorso];
+  for (const std::vector<Hypothesis>* list : lists) {
+    if (!list) continue;
+    for (const Hypothesis& h : *list) {
+      if ((h.locations[kTorso] - centre).head<2>().norm() > 0.3) continue;
+      // HeadingAngle of the pair (this state moved back by `motion`, this
+      // state): the angle between the motion and the state's front.
+      tracking::LocationArray before = h.locations;
+      before[kTorso] -= motion;
+      if (tracking::TransitionModel::HeadingAngle(before, h.locations) <= max_angle) return &h;
+    }
+  }
+  return nullptr;
 }
 
 std::vector<adapt::ColourView> ColourViewsOf(const PersonFrame& frame, int colour_box) {

@@ -25,6 +25,47 @@
 namespace mvpose {
 namespace {
 
+// A state and its twin turned front to back (the torso turned by 180 deg
+// about the vertical); the chooser keeps the one whose front faces the motion.
+TEST(TexturePoseFacingMotion, PicksTheStateFacingTheMotion) {
+  const sq::BodyShape shape = sq::BodyShape::Generic();
+  auto make = [&](double x, double turn) {
+    Hypothesis h;
+    h.pose = sq::UpperBodyPose::Canonical(Eigen::Vector3d(x, 0, 1.2));  // faces world +x
+    h.pose[sq::pose_index::kTorsoPsi] += turn;  // psi_t: the heading (docs/body-model.md)
+    FillLocations(shape, &h);
+    return h;
+  };
+  const std::vector<Hypothesis> tracked = {make(0, std::numbers::pi), make(1.5, 0)};  // turned; far away
+  const std::vector<Hypothesis> detected = {make(0.05, 0)};
+  const Hypothesis& reference = tracked[0];
+  const Eigen::Vector3d forwards(0.5, 0, 0);
+  EXPECT_EQ(TexturePoseFacingMotion({&tracked, &detected}, reference, forwards, 60), &detected[0]);
+  EXPECT_EQ(TexturePoseFacingMotion({&tracked, &detected}, reference, -forwards, 60), &tracked[0]);
+  // Sideways motion: neither front is within 60 degrees of it, both within 90.
+  const Eigen::Vector3d sideways(0, 0.5, 0);
+  EXPECT_EQ(TexturePoseFacingMotion({&tracked, &detected}, reference, sideways, 60), nullptr);
+  EXPECT_NE(TexturePoseFacingMotion({&tracked, &detected}, reference, sideways, 90.01), nullptr);
+  // 45 degrees off the front.
+  EXPECT_EQ(TexturePoseFacingMotion({&tracked, &detected}, reference, Eigen::Vector3d(0.3, 0.3, 0), 50),
+            &detected[0]);
+  EXPECT_EQ(TexturePoseFacingMotion({&tracked, &detected}, reference, Eigen::Vector3d(0.3, 0.3, 0), 40), nullptr);
+  EXPECT_EQ(TexturePoseFacingMotion({}, reference, forwards, 60), nullptr);
+}
+
+TEST(TexturePoseFacingMotion, OptionsAreChecked) {
+  TextureCueOptions o;
+  EXPECT_TRUE(o.IsValid());
+  o.orientation_frames = 0;
+  EXPECT_FALSE(o.IsValid());
+  o = TextureCueOptions();
+  o.orientation_max_angle_deg = 0;
+  EXPECT_FALSE(o.IsValid());
+  o = TextureCueOptions();
+  o.orientation_speed = -0.01;
+  EXPECT_FALSE(o.IsValid());
+}
+
 namespace pi = sq::pose_index;
 constexpr double kDeg = std::numbers::pi / 180;
 constexpr double kScale = 0.6;  // the views' image scale (p_s = scale * p)

@@ -63,9 +63,32 @@ struct TextureCueOptions {
   // which a frame's foot point belongs to a model, and the number of models.
   double association_distance = 0.75;
   int max_people = 4;
+  // Orientation from motion (an extension of A4, used by `mvpose run --mode
+  // track`; orientation_speed = 0 turns it off, the method): a person and
+  // the same person turned front to back fit the silhouettes alike, and a
+  // texture learned from a turned trajectory keeps it turned. While the
+  // torso moves at least orientation_speed metres per frame horizontally
+  // over the last orientation_frames frames (its position does not depend
+  // on the orientation), the texture is learned from the best state whose
+  // front faces within orientation_max_angle_deg of that motion
+  // (TexturePoseFacingMotion), and not at all in a frame without one;
+  // otherwise from the best trajectory's state as in the method.
+  double orientation_speed = 0.0;
+  int orientation_frames = 10;
+  double orientation_max_angle_deg = 60.0;
 
   bool IsValid(std::string* why = nullptr) const;
 };
+
+// The hypothesis to learn the texture from while the person moves by
+// `motion` (horizontal torso displacement over the baseline, metres): the
+// first, over `lists` in order, whose torso centre is within 0.3 m of
+// `reference`'s and whose front (the horizontal normal of its shoulder
+// line) is within max_angle_deg of `motion`; null if none. Locations must
+// be filled (FillLocations).
+const Hypothesis* TexturePoseFacingMotion(const std::vector<const std::vector<Hypothesis>*>& lists,
+                                          const Hypothesis& reference, const Eigen::Vector3d& motion,
+                                          double max_angle_deg);
 
 // The normalised colour views (A1) of a frame's views that have a colour
 // crop (PersonView::colour, 8-bit BGR over features.edges.roi at
