@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <numbers>
 #include <limits>
 #include <stdexcept>
 
@@ -53,6 +54,9 @@ bool TrackerOptions::IsValid(std::string* why) const {
   if (states_per_frame < 1) return fail("states_per_frame must be >= 1");
   if (predictions < 0) return fail("predictions must be >= 0");
   if (!std::isfinite(heading_weight) || heading_weight < 0) return fail("heading_weight must be finite and >= 0");
+  if (!std::isfinite(facing_weight) || facing_weight < 0) return fail("facing_weight must be finite and >= 0");
+  if (facing_frames < 2) return fail("facing_frames must be >= 2");
+  if (!std::isfinite(facing_min_speed) || facing_min_speed < 0) return fail("facing_min_speed must be finite and >= 0");
   if (emission != Emission::kLikelihood && emission != Emission::kProbability)
     return fail("emission must be kLikelihood or kProbability");
   std::string p;
@@ -150,6 +154,7 @@ TrackerOutput SequenceTracker::AddFrame(int frame, std::vector<Hypothesis> detec
     emission[j] = e;
   }
   last_frame_ = frame;
+  AddFacingTerm(states, &emission);
 
   TrackerOutput out;
   out.frame = frame;
@@ -197,6 +202,26 @@ TrackerOutput SequenceTracker::AddFrame(int frame, std::vector<Hypothesis> detec
     out.delayed->second.trajectory_rank = 0;
   }
   return out;
+}
+
+void SequenceTracker::AddFacingTerm(const std::vector<Hypothesis>& states, std::vector<double>* emission) const {
+  if (!(options_.facing_weight > 0) || !model_.has_heading() || best_.empty()) return;
+  constexpr int kTorso = static_cast<int>(sq::Location::kTorsoCentre);
+  const tracking::Trajectory& best = best_[0];
+  const int t = viterbi_.current_frame();  // the previous frame
+  const int from = t - (options_.facing_frames - 1);
+  if (from < best.first_frame) return;
+  Eigen::Vector3d motion = StoredFrame(t).locations.at(best.last_state())[kTorso] -
+                           StoredFrame(from).locations.at(best.StateAt(from))[kTorso];
+  motion.z() = 0;
+  const double speed = motion.norm() / (options_.facing_frames - 1);
+  if (speed < options_.facing_min_speed) return;
+  for (std::size_t j = 0; j < states.size(); ++j) {
+    tracking::LocationArray before = states[j].locations;
+    before[kTorso] -= motion;
+    const double alpha = tracking::TransitionModel::HeadingAngle(before, states[j].locations);
+    (*emission)[j] += options_.facing_weight * (model_.LogHeading(alpha, 100 * speed) + std::log(std::numbers::pi));
+  }
 }
 
 std::vector<std::pair<int, Hypothesis>> SequenceTracker::BestPath() const {

@@ -237,8 +237,13 @@ double TransitionModel::LogHeading(const LocationArray& a, const LocationArray& 
   if (!has_heading()) return 0.0;
   double speed = 0;
   const double alpha = HeadingAngle(a, b, &speed);
+  return LogHeading(alpha, speed);
+}
+
+double TransitionModel::LogHeading(double alpha, double speed_cm) const {
+  if (!has_heading()) return 0.0;
   int bin = 0;
-  while (bin < kNumHeadingBins - 1 && speed >= heading_limits_cm_[bin]) ++bin;
+  while (bin < kNumHeadingBins - 1 && speed_cm >= heading_limits_cm_[bin]) ++bin;
   return heading_[bin].LogDensity(alpha);
 }
 

@@ -454,6 +454,52 @@ TEST(Tracker, WalkingDirectionSeparatesAStateFromItsTurnedTwin) {
   EXPECT_NEAR(without.ranked[0].log_score, without.ranked[1].log_score, 1e-9);
 }
 
+TEST(Tracker, FacingTheMotionSeparatesAStateFromItsTurnedTwinOnceTheTorsoHasMoved) {
+  // As above, walking along +x at 5 cm per frame; the term looks at the
+  // best trajectory's torso motion over facing_frames frames.
+  auto pose = [](int f, bool turned, double speed) {
+    sq::UpperBodyPose p = TruePose(0);
+    p.set_position(Eigen::Vector3d(speed * f, 0, 1.1));
+    if (turned) p[pi::kTorsoPsi] += std::numbers::pi;
+    return p;
+  };
+  const auto& model = tracking::DefaultTransitionModel();
+  ASSERT_TRUE(model.has_heading());
+  const auto walk = [&](double facing_weight, int frames, double speed) {
+    TrackerOptions options;
+    options.facing_weight = facing_weight;
+    options.facing_frames = 10;
+    options.predictions = 0;
+    SequenceTracker tracker(Shape(), options);
+    TrackerOutput out;
+    for (int f = 0; f < frames; ++f)
+      out = tracker.AddFrame(
+          f, {MakeState(pose(f, true, speed), -1.0, kGhostKey), MakeState(pose(f, false, speed), -1.0, kTruthKey)});
+    return out;
+  };
+  // Frames 10 and 11 follow 10 frames of motion: each adds
+  // log p(alpha_truth | 5 cm) - log p(alpha_twin | 5 cm) to the gap.
+  const TrackerOutput with = walk(1.0, 12, 0.05);
+  EXPECT_EQ(with.current.key, kTruthKey);
+  ASSERT_GE(with.ranked.size(), 2u);
+  auto alpha = [&](bool turned) {
+    tracking::LocationArray now = sq::PoseBody(Shape(), pose(11, turned, 0.05)).locations;
+    tracking::LocationArray back = now;
+    back[0] -= Eigen::Vector3d(0.45, 0, 0);  // 9 frame steps
+    return tracking::TransitionModel::HeadingAngle(back, now);
+  };
+  const double per_frame = model.LogHeading(alpha(false), 5.0) - model.LogHeading(alpha(true), 5.0);
+  EXPECT_GT(per_frame, 0.5);
+  const double gap = with.ranked[0].log_score - with.ranked[1].log_score;
+  EXPECT_GT(gap, 0.1);
+  EXPECT_LE(gap, 2 * per_frame + 1e-6);
+  // Not before the baseline is there, not when standing, not when off.
+  for (const TrackerOutput& tied : {walk(1.0, 10, 0.05), walk(1.0, 12, 0.0), walk(0.0, 12, 0.05)}) {
+    ASSERT_GE(tied.ranked.size(), 2u);
+    EXPECT_NEAR(tied.ranked[0].log_score, tied.ranked[1].log_score, 1e-9);
+  }
+}
+
 TEST(Tracker, RenderCuesEnterTheEmission) {
   std::vector<Hypothesis> s{MakeState(TruePose(0), -1, 1), MakeState(TruePose(0), -1.5, 2)};
   s[1].log_cues = 1.0;  // e.g. the texture cue

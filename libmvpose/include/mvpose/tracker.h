@@ -62,6 +62,18 @@ struct TrackerOptions {
   // on held-out scenes the term helped where people walk and hurt where
   // they stand, docs/tracking.md). Ignored for a model without the term.
   double heading_weight = 0.0;
+  // Facing the motion (an extension, 0 = off): while the best trajectory's
+  // torso centre (the same for a state and its front/back-turned twin)
+  // moved at least facing_min_speed metres per frame over its last
+  // facing_frames frames, every new state's emission gains
+  // facing_weight * (log p(alpha | speed) + log pi), alpha the angle
+  // between that motion and the state's front, p the walking-direction
+  // density of the motion model (0 for a model without it). Unlike
+  // heading_weight it measures the motion over many frames, not the
+  // frame-to-frame jitter.
+  double facing_weight = 0.0;
+  int facing_frames = 10;
+  double facing_min_speed = 0.02;
   // (M5) default, or (M4): tracking.md open point 1.
   enum class Emission { kLikelihood, kProbability } emission = Emission::kLikelihood;
   // Kalman noise, sampling and inverse kinematics of the predictions
@@ -149,6 +161,8 @@ class SequenceTracker {
   const FrameStates& StoredFrame(int viterbi_frame) const;
   Hypothesis StateOf(int viterbi_frame, int state, double score) const;
   void Restart();
+  // TrackerOptions::facing_weight, before `states` enter the trellis.
+  void AddFacingTerm(const std::vector<Hypothesis>& states, std::vector<double>* emission) const;
 
   sq::BodyShape shape_;
   TrackerOptions options_;

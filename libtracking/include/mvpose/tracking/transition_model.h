@@ -162,6 +162,8 @@ class TransitionModel {
   // log p(alpha | speed bin) of the frame pair (per radian); 0 without a
   // heading model.
   double LogHeading(const LocationArray& locations_prev, const LocationArray& locations_next) const;
+  // log p(alpha | bin of speed_cm) (per radian); 0 without a heading model.
+  double LogHeading(double alpha, double speed_cm) const;
   // alpha (radians, in [0, pi]) and the horizontal torso speed (cm per
   // frame) of a frame pair. A pair without displacement or without a
   // shoulder line gives alpha = pi / 2.
