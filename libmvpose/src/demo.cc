@@ -566,6 +566,9 @@ DemoSummary RunDemo(const DemoOptions& options,
         const std::filesystem::path shape_file = options.out_dir / "shape.json";
         sq::WriteBodyShape(shape_file, adapted.shape);
         summary.written_files.push_back(shape_file);
+        for (const std::filesystem::path& f :
+             WriteAdaptationOverlays(scene_data, adapted, options.out_dir / "adaptation-overlays", 320))
+          summary.written_files.push_back(f);
         adapt::TreeAdaptationOptions tree_options;
         tree_options.method = adapt::TreeAdaptationOptions::Method::kRerender;
         tree_options.check_nodes = 0;
