@@ -55,11 +55,12 @@ TEST(PipelineConfig, BadKeysAndValuesAreRefusedWithTheKeyNamed) {
 
 TEST(PipelineConfig, ChoiceKeysTakeOneOfTheirNames) {
   PipelineConfig c;
+  EXPECT_EQ(c.tracker.emission, TrackerOptions::Emission::kProbability);  // the default
+  EXPECT_EQ(c.Values().at("tracker.emission"), "probability");
+  c.Set("tracker.emission", "likelihood");
   EXPECT_EQ(c.tracker.emission, TrackerOptions::Emission::kLikelihood);
   EXPECT_EQ(c.Values().at("tracker.emission"), "likelihood");
   c.Set("tracker.emission", "probability");
-  EXPECT_EQ(c.tracker.emission, TrackerOptions::Emission::kProbability);
-  EXPECT_EQ(c.Values().at("tracker.emission"), "probability");
   try {
     c.Set("tracker.emission", "posterior");
     FAIL() << "an unknown name was accepted";
@@ -75,13 +76,13 @@ TEST(PipelineConfig, ChoiceKeysTakeOneOfTheirNames) {
 
 TEST(PipelineConfig, JsonRoundTripKeepsEveryValue) {
   PipelineConfig c;
-  c.Set("tracker.emission", "probability");
+  c.Set("tracker.emission", "likelihood");  // not the default
   c.Set("tracker.window", "30");
   c.Set("preprocess.background.closing_fraction", "0.02");
   c.Set("optimise.enabled", "false");
   const PipelineConfig back = PipelineConfig::FromJson(c.ToJson(), "config.json");
   EXPECT_EQ(back.Values(), c.Values());
-  EXPECT_EQ(back.tracker.emission, TrackerOptions::Emission::kProbability);
+  EXPECT_EQ(back.tracker.emission, TrackerOptions::Emission::kLikelihood);
   EXPECT_EQ(back.tracker.window, 30);
 }
 

@@ -360,7 +360,7 @@ TEST(Tracker, EmptyFramesAndResetRestartTheTrellis) {
 
   // A frame whose states are all impossible also restarts.
   std::vector<Hypothesis> impossible = frame(8);
-  for (Hypothesis& h : impossible) h.log_likelihood = kNegInf;
+  for (Hypothesis& h : impossible) h.log_likelihood = h.log_render = kNegInf;  // either emission
   EXPECT_FALSE(tracker.AddFrame(8, impossible).has_pose);
   EXPECT_EQ(tracker.frames(), 0);
 
@@ -387,7 +387,7 @@ TEST(Tracker, DetectionsAreTruncatedPredictionsKeptAndLocationsFilled) {
   SequenceTracker tracker(Shape(), options);
   std::vector<Hypothesis> states;
   for (int d = 0; d < 5; ++d) states.push_back(MakeState(TruePose(0), -d, 10 + d, 0));
-  states[4].log_likelihood = 5;  // the best emission, but 5th in the caller's ranking: dropped
+  states[4].log_likelihood = states[4].log_render = 5;  // the best emission, but 5th in the caller's ranking: dropped
   for (int p = 0; p < 2; ++p) {
     Hypothesis h = MakeState(TruePose(0), -10 - p, 20 + p, -1);
     for (Eigen::Vector3d& l : h.locations) l.setZero();  // not filled: the tracker fills them
@@ -523,6 +523,8 @@ TEST(Tracker, EmissionIsTheLikelihoodOrTheProbability) {
     return s;
   };
   TrackerOptions options;
+  EXPECT_EQ(options.emission, TrackerOptions::Emission::kProbability);  // the default
+  options.emission = TrackerOptions::Emission::kLikelihood;
   SequenceTracker likelihood(Shape(), options);
   const TrackerOutput a = likelihood.AddFrame(0, states());
   EXPECT_EQ(a.current.key, 1u);
@@ -569,10 +571,10 @@ TEST(Tracker, RejectsInvalidOptionsAndInput) {
     return std::string("no exception");
   };
   auto nan = s;
-  nan[1].log_likelihood = std::numeric_limits<double>::quiet_NaN();
+  nan[1].log_likelihood = nan[1].log_render = std::numeric_limits<double>::quiet_NaN();
   EXPECT_NE(message(nan).find("state 1"), std::string::npos) << message(nan);
   auto inf = s;
-  inf[0].log_likelihood = std::numeric_limits<double>::infinity();
+  inf[0].log_likelihood = inf[0].log_render = std::numeric_limits<double>::infinity();
   EXPECT_NE(message(inf).find("state 0"), std::string::npos) << message(inf);
   auto bad = s;
   bad[1].locations[3].x() = std::numeric_limits<double>::quiet_NaN();

@@ -74,8 +74,12 @@ struct TrackerOptions {
   double facing_weight = 0.0;
   int facing_frames = 10;
   double facing_min_speed = 0.02;
-  // (M5) default, or (M4): tracking.md open point 1.
-  enum class Emission { kLikelihood, kProbability } emission = Emission::kLikelihood;
+  // The HMM emission (method/tracking.md open point 1): (M4), the
+  // posterior of the rendering classes, by default, or (M5), the target
+  // likelihood the method's text names. (M5)'s target density is narrow
+  // and penalises fits better than the training targets'; on held-out
+  // scenes (M4) gave 25.2 against 33.2 cm (docs/tracking.md §7).
+  enum class Emission { kLikelihood, kProbability } emission = Emission::kProbability;
   // Kalman noise, sampling and inverse kinematics of the predictions
   // (tracking/prediction.h); its num_predictions is ignored (`predictions`
   // counts).
