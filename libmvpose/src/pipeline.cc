@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <functional>
 #include <chrono>
-#include <deque>
 #include <tuple>
 #include <cmath>
 #include <fstream>
@@ -703,9 +702,6 @@ struct TrackedPerson {
   Eigen::Vector3d foot = Eigen::Vector3d::Zero();
   int last_frame = -1;
   std::vector<sq::UpperBodyPose> predictions;  // for last_frame + 1
-  // (frame, torso centre of the best state), the last frames: the motion
-  // of TextureCueOptions::orientation_speed.
-  std::deque<std::pair<int, Eigen::Vector3d>> torso_history;
 };
 
 // The records of one output file, rewritten (atomically) after every frame.
@@ -1002,21 +998,14 @@ RunSummary RunDataset(const Dataset& dataset, const RecognitionModel& model, con
         // or while the person moves, from the best state facing the motion.
         if (texture && !result->ranked.empty()) {
           const Hypothesis* learn = &result->ranked.front();
-          if (texture_options.orientation_speed > 0) {
+          const std::optional<Eigen::Vector3d> motion =
+              texture_options.orientation_speed > 0 ? tr.tracker->BestMotion(texture_options.orientation_frames)
+                                                    : std::nullopt;
+          if (motion && motion->norm() >= texture_options.orientation_speed * texture_options.orientation_frames) {
             for (Hypothesis& h : result->ranked) FillLocations(active->shape, &h);
             for (Hypothesis& h : detected) FillLocations(active->shape, &h);
-            const Eigen::Vector3d torso = learn->locations[static_cast<int>(sq::Location::kTorsoCentre)];
-            auto& history = tr.torso_history;
-            while (!history.empty() && history.front().first < f - texture_options.orientation_frames)
-              history.pop_front();
-            if (!history.empty() && history.front().first == f - texture_options.orientation_frames) {
-              Eigen::Vector3d motion = torso - history.front().second;
-              motion.z() = 0;
-              if (motion.norm() >= texture_options.orientation_speed * texture_options.orientation_frames)
-                learn = TexturePoseFacingMotion({&result->ranked, &detected}, *learn, motion,
-                                                texture_options.orientation_max_angle_deg);
-            }
-            history.emplace_back(f, torso);
+            learn = TexturePoseFacingMotion({&result->ranked, &detected}, *learn, *motion,
+                                            texture_options.orientation_max_angle_deg);
           }
           if (learn) texture->Learn(frame, learn->pose);
         }

@@ -55,11 +55,7 @@ const Hypothesis* TexturePoseFacingMotion(const std::vector<const std::vector<Hy
     if (!list) continue;
     for (const Hypothesis& h : *list) {
       if ((h.locations[kTorso] - centre).head<2>().norm() > 0.3) continue;
-      // HeadingAngle of the pair (this state moved back by `motion`, this
-      // state): the angle between the motion and the state's front.
-      tracking::LocationArray before = h.locations;
-      before[kTorso] -= motion;
-      if (tracking::TransitionModel::HeadingAngle(before, h.locations) <= max_angle) return &h;
+      if (tracking::TransitionModel::FacingAngle(h.locations, motion) <= max_angle) return &h;
     }
   }
   return nullptr;

@@ -204,22 +204,27 @@ TrackerOutput SequenceTracker::AddFrame(int frame, std::vector<Hypothesis> detec
   return out;
 }
 
-void SequenceTracker::AddFacingTerm(const std::vector<Hypothesis>& states, std::vector<double>* emission) const {
-  if (!(options_.facing_weight > 0) || !model_.has_heading() || best_.empty()) return;
+std::optional<Eigen::Vector3d> SequenceTracker::BestMotion(int steps) const {
+  if (best_.empty() || steps < 1) return std::nullopt;
   constexpr int kTorso = static_cast<int>(sq::Location::kTorsoCentre);
   const tracking::Trajectory& best = best_[0];
-  const int t = viterbi_.current_frame();  // the previous frame
-  const int from = t - (options_.facing_frames - 1);
-  if (from < best.first_frame) return;
+  const int t = viterbi_.current_frame();
+  if (t - steps < best.first_frame) return std::nullopt;
   Eigen::Vector3d motion = StoredFrame(t).locations.at(best.last_state())[kTorso] -
-                           StoredFrame(from).locations.at(best.StateAt(from))[kTorso];
+                           StoredFrame(t - steps).locations.at(best.StateAt(t - steps))[kTorso];
   motion.z() = 0;
-  const double speed = motion.norm() / (options_.facing_frames - 1);
+  return motion;
+}
+
+void SequenceTracker::AddFacingTerm(const std::vector<Hypothesis>& states, std::vector<double>* emission) const {
+  if (!(options_.facing_weight > 0) || !model_.has_heading()) return;
+  // Over the previous frame's best trajectory (this frame is not in yet).
+  const std::optional<Eigen::Vector3d> motion = BestMotion(options_.facing_frames - 1);
+  if (!motion) return;
+  const double speed = motion->norm() / (options_.facing_frames - 1);
   if (speed < options_.facing_min_speed) return;
   for (std::size_t j = 0; j < states.size(); ++j) {
-    tracking::LocationArray before = states[j].locations;
-    before[kTorso] -= motion;
-    const double alpha = tracking::TransitionModel::HeadingAngle(before, states[j].locations);
+    const double alpha = tracking::TransitionModel::FacingAngle(states[j].locations, *motion);
     (*emission)[j] += options_.facing_weight * (model_.LogHeading(alpha, 100 * speed) + std::log(std::numbers::pi));
   }
 }

@@ -221,16 +221,28 @@ double TransitionModel::LogTransition(const LocationArray& a, const LocationArra
                                         Cm(a[kRightElbow], b[kRightElbow]), Cm(a[kRightWrist], b[kRightWrist]));
 }
 
-double TransitionModel::HeadingAngle(const LocationArray& a, const LocationArray& b, double* speed_cm) {
-  const Eigen::Vector2d d = (b[kTorso] - a[kTorso]).head<2>();
-  const Eigen::Vector2d s = (a[kLeftShoulder] - a[kRightShoulder] + b[kLeftShoulder] - b[kRightShoulder]).head<2>();
-  if (speed_cm) *speed_cm = 100.0 * d.norm();
+namespace {
+// The angle between a horizontal displacement d and the front of a
+// shoulder line s (left minus right), in [0, pi]; pi / 2 if either is 0.
+double AngleToFront(const Eigen::Vector2d& d, const Eigen::Vector2d& s) {
   // The front of the body: the shoulder line (left minus right) turned by
   // -90 degrees about the up axis.
   const Eigen::Vector2d facing(s.y(), -s.x());
   const double dn = d.norm(), fn = facing.norm();
   if (!(dn > 1e-9) || !(fn > 1e-9)) return 0.5 * std::numbers::pi;
   return std::atan2(std::abs(d.x() * facing.y() - d.y() * facing.x()), d.dot(facing));
+}
+}  // namespace
+
+double TransitionModel::HeadingAngle(const LocationArray& a, const LocationArray& b, double* speed_cm) {
+  const Eigen::Vector2d d = (b[kTorso] - a[kTorso]).head<2>();
+  const Eigen::Vector2d s = (a[kLeftShoulder] - a[kRightShoulder] + b[kLeftShoulder] - b[kRightShoulder]).head<2>();
+  if (speed_cm) *speed_cm = 100.0 * d.norm();
+  return AngleToFront(d, s);
+}
+
+double TransitionModel::FacingAngle(const LocationArray& l, const Eigen::Vector3d& motion) {
+  return AngleToFront(motion.head<2>(), (l[kLeftShoulder] - l[kRightShoulder]).head<2>());
 }
 
 double TransitionModel::LogHeading(const LocationArray& a, const LocationArray& b) const {

@@ -493,6 +493,18 @@ TEST(Tracker, FacingTheMotionSeparatesAStateFromItsTurnedTwinOnceTheTorsoHasMove
   const double gap = with.ranked[0].log_score - with.ranked[1].log_score;
   EXPECT_GT(gap, 0.1);
   EXPECT_LE(gap, 2 * per_frame + 1e-6);
+  // The motion the term used: the best trajectory's torso over 9 steps.
+  {
+    TrackerOptions options;
+    options.predictions = 0;
+    SequenceTracker tracker(Shape(), options);
+    for (int f = 0; f < 12; ++f) tracker.AddFrame(f, {MakeState(pose(f, false, 0.05), -1.0, kTruthKey)});
+    const std::optional<Eigen::Vector3d> m = tracker.BestMotion(9);
+    ASSERT_TRUE(m.has_value());
+    EXPECT_NEAR((*m - Eigen::Vector3d(0.45, 0, 0)).norm(), 0.0, 1e-9);
+    EXPECT_FALSE(tracker.BestMotion(12).has_value());  // the trajectory holds 12 frames: 11 steps
+    EXPECT_TRUE(tracker.BestMotion(11).has_value());
+  }
   // Not before the baseline is there, not when standing, not when off.
   for (const TrackerOutput& tied : {walk(1.0, 10, 0.05), walk(1.0, 12, 0.0), walk(0.0, 12, 0.05)}) {
     ASSERT_GE(tied.ranked.size(), 2u);

@@ -83,9 +83,9 @@ struct TextureCueOptions {
 // The hypothesis to learn the texture from while the person moves by
 // `motion` (horizontal torso displacement over the baseline, metres): the
 // first, over `lists` in order, whose torso centre is within 0.3 m of
-// `reference`'s and whose front (the horizontal normal of its shoulder
-// line) is within max_angle_deg of `motion`; null if none. Locations must
-// be filled (FillLocations).
+// `reference`'s and whose front is within max_angle_deg of `motion`
+// (tracking::TransitionModel::FacingAngle); null if none. Locations must
+// be filled (FillLocations). The motion is SequenceTracker::BestMotion.
 const Hypothesis* TexturePoseFacingMotion(const std::vector<const std::vector<Hypothesis>*>& lists,
                                           const Hypothesis& reference, const Eigen::Vector3d& motion,
                                           double max_angle_deg);

@@ -146,6 +146,10 @@ class SequenceTracker {
   // the final back-tracked path (at the end of a sequence, it gives the
   // delayed decision of the last `delay` frames). Empty if there is none.
   std::vector<std::pair<int, Hypothesis>> BestPath() const;
+  // The horizontal displacement of the best trajectory's torso centre over
+  // its last `steps` frames (the same for a state and its front/back-turned
+  // twin), or nullopt when the trajectory is shorter.
+  std::optional<Eigen::Vector3d> BestMotion(int steps) const;
 
   // Frames of the current decoding (since the last restart).
   int frames() const { return viterbi_.num_frames(); }

@@ -169,6 +169,10 @@ class TransitionModel {
   // shoulder line gives alpha = pi / 2.
   static double HeadingAngle(const LocationArray& locations_prev, const LocationArray& locations_next,
                              double* speed_cm = nullptr);
+  // The angle (radians, in [0, pi]) between a horizontal `motion` and the
+  // front of `locations` (the horizontal normal of its shoulder line);
+  // pi / 2 without motion or shoulder line.
+  static double FacingAngle(const LocationArray& locations, const Eigen::Vector3d& motion);
   const std::array<double, kNumHeadingBins - 1>& heading_speed_limits_cm() const { return heading_limits_cm_; }
   const HeadingDensity& heading_density(int bin) const { return heading_.at(bin); }
 
