@@ -1,9 +1,11 @@
 #include "mvpose/experiment.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <map>
 #include <sstream>
 #include <stdexcept>
 
@@ -58,24 +60,57 @@ bool TrackingExperimentOptions::IsValid(std::string* why) const {
   return true;
 }
 
-double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth) {
-  double lo = 0, hi = 0, unwrapped = 0, previous = kNaN;
+namespace {
+
+// Direction of the shoulder line (right to left shoulder) in the ground plane.
+double ShoulderHeading(const PersonRecord& p) {
+  const Eigen::Vector3d line =
+      p.LocationOf(sq::Location::kRightShoulder) - p.LocationOf(sq::Location::kLeftShoulder);
+  return std::atan2(line.y(), line.x());
+}
+
+}  // namespace
+
+HeadingSeries HeadingsOverTime(const std::vector<FrameRecord>& ground_truth,
+                               const std::vector<const std::vector<FrameRecord>*>& estimates,
+                               double match_radius) {
+  HeadingSeries h;
+  std::vector<std::map<int, const FrameRecord*>> by_frame(estimates.size());
+  for (std::size_t e = 0; e < estimates.size(); ++e)
+    for (const FrameRecord& r : *estimates[e]) by_frame[e][r.frame] = &r;
+  h.estimates.resize(estimates.size());
+  double unwrapped = 0, previous = kNaN;
   for (const FrameRecord& r : ground_truth) {
     if (r.people.empty()) continue;
-    const PersonRecord& p = r.people.front();
-    const Eigen::Vector3d line =
-        p.LocationOf(sq::Location::kRightShoulder) - p.LocationOf(sq::Location::kLeftShoulder);
-    const double heading = std::atan2(line.y(), line.x());
-    if (std::isnan(previous)) {
-      unwrapped = 0;
-    } else {
-      unwrapped += std::remainder(heading - previous, 2 * M_PI);
-    }
+    const PersonRecord& truth = r.people.front();
+    const double heading = ShoulderHeading(truth);
+    unwrapped = std::isnan(previous) ? heading : unwrapped + std::remainder(heading - previous, 2 * M_PI);
     previous = heading;
-    lo = std::min(lo, unwrapped);
-    hi = std::max(hi, unwrapped);
+    h.frame.push_back(r.frame);
+    h.truth.push_back(unwrapped * 180 / M_PI);
+    const Eigen::Vector3d torso = truth.LocationOf(sq::Location::kTorsoCentre);
+    for (std::size_t e = 0; e < estimates.size(); ++e) {
+      double value = kNaN, best = match_radius;
+      const auto it = by_frame[e].find(r.frame);
+      if (it != by_frame[e].end()) {
+        for (const PersonRecord& p : it->second->people) {
+          const double d = (p.LocationOf(sq::Location::kTorsoCentre) - torso).norm();
+          if (d > best) continue;
+          best = d;
+          value = (unwrapped + std::remainder(ShoulderHeading(p) - heading, 2 * M_PI)) * 180 / M_PI;
+        }
+      }
+      h.estimates[e].push_back(value);
+    }
   }
-  return (hi - lo) * 180 / M_PI;
+  return h;
+}
+
+double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth) {
+  const HeadingSeries h = HeadingsOverTime(ground_truth, {});
+  if (h.truth.empty()) return 0;
+  const auto [lo, hi] = std::minmax_element(h.truth.begin(), h.truth.end());
+  return *hi - *lo;
 }
 
 std::string SceneReuseMismatch(const DatasetInfo& existing, const SynthOptions& options) {
@@ -235,6 +270,39 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
     const fs::path plot = dir / "error.png";
     WriteImageFile(plot, DrawLinePlot(series, po));
     report.written_files.push_back(plot);
+
+    // Heading over time: does a tracker follow the turns?
+    {
+      const std::vector<FrameRecord> det = ReadFrameRecords(run.detections_only_out), pred = ReadFrameRecords(run.out);
+      std::vector<FrameRecord> papf;
+      std::vector<const std::vector<FrameRecord>*> files = {&det, &pred};
+      if (scene.has_papf) {
+        papf = ReadFrameRecords(dir / "poses-papf.jsonl");
+        files.push_back(&papf);
+      }
+      const HeadingSeries h = HeadingsOverTime(truth, files);
+      std::vector<PlotSeries> lines;
+      auto line = [&](const std::string& label, const std::vector<double>& y, cv::Scalar colour) {
+        PlotSeries s;
+        s.label = label;
+        s.x.assign(h.frame.begin(), h.frame.end());
+        s.y = y;
+        s.colour = colour;
+        s.markers = false;
+        lines.push_back(std::move(s));
+      };
+      line("ground truth", h.truth, cv::Scalar(30, 30, 30));
+      line("detections only", h.estimates[0], cv::Scalar(60, 160, 60));
+      line("detections + predictions", h.estimates[1], cv::Scalar(200, 90, 30));
+      if (scene.has_papf) line("PAPF", h.estimates[2], cv::Scalar(40, 40, 200));
+      PlotOptions hp;
+      hp.title = scene.name + ": heading over time (shoulder line; turned front/back = 180 deg off the truth)";
+      hp.x_label = "frame";
+      hp.y_label = "heading (deg)";
+      const fs::path heading_plot = dir / "heading.png";
+      WriteImageFile(heading_plot, DrawLinePlot(lines, hp));
+      report.written_files.push_back(heading_plot);
+    }
     say(tag + "detections only " + Fixed(scene.detections.evaluation.mean_cm) + " cm, + predictions " +
         Fixed(scene.predictions.evaluation.mean_cm) + " cm" +
         (scene.has_papf ? ", PAPF " + Fixed(scene.papf.evaluation.mean_cm) + " cm" : std::string()));

@@ -21,6 +21,7 @@
 #include "mvpose/overlay.h"
 #include "mvpose/plot.h"
 #include "mvpose/sq/metrics.h"
+#include "mvpose/tracking/inverse_kinematics.h"
 
 namespace mvpose {
 namespace {
@@ -99,6 +100,7 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"optimise.top", &c.optimise_top},
       {"optimise.iterations", &c.optimise_iterations},
       {"optimise.penalty_weight", &c.optimise_penalty_weight},
+      {"optimise.twins", &c.optimise_twins},
       {"tracker.trajectories", &c.tracker.trajectories},
       {"tracker.window", &c.tracker.window},
       {"tracker.lambda", &c.tracker.lambda},
@@ -479,10 +481,19 @@ std::vector<Hypothesis> Recogniser::VerifyPoses(const PersonFrame& frame,
 std::vector<sq::UpperBodyPose> Recogniser::OptimisePoses(const PersonFrame& frame,
                                                          const std::vector<sq::UpperBodyPose>& poses) const {
   if (!optimiser_->optimizer || poses.empty()) return poses;
-  const auto results = optimiser_->optimizer->OptimizeMany(poses, DistanceMaps(frame));
+  const std::vector<adapt::DistanceMap> views = DistanceMaps(frame);
+  const auto results = optimiser_->optimizer->OptimizeMany(poses, views);
   std::vector<sq::UpperBodyPose> out;
   out.reserve(results.size());
   for (const auto& r : results) out.push_back(r.pose);
+  if (config_.optimise_twins) {
+    std::vector<sq::UpperBodyPose> twins;
+    twins.reserve(out.size());
+    for (const sq::UpperBodyPose& p : out) twins.push_back(tracking::TurnedTwin(model_->shape, p));
+    const auto turned = optimiser_->optimizer->OptimizeMany(twins, views);
+    for (std::size_t i = 0; i < out.size(); ++i)
+      if (turned[i].energy_after < results[i].energy_after) out[i] = turned[i].pose;
+  }
   return out;
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <utility>
 #include <array>
 #include <vector>
 
@@ -318,6 +319,60 @@ sq::FullBodyPose PoseFromPartFrames(
   }
   pose.Canonicalize();
   return pose;
+}
+
+}  // namespace mvpose::tracking
+
+namespace mvpose::tracking {
+
+sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose& pose, double* joint_rms) {
+  if (!pose.IsFinite()) throw std::invalid_argument("TurnedTwin: the pose is not finite");
+  const sq::FullBodyPose full = pose.ToFullBody();
+  const sq::PosedBody body = sq::PoseBody(shape, full);
+  IkTargets targets;
+  targets.joint_weights.fill(0.0);
+  using J = sq::Joint;
+  auto target = [&](J joint, J from) {
+    targets.joints[static_cast<int>(joint)] = body.JointOf(from);
+    targets.joint_weights[static_cast<int>(joint)] = 1.0;
+  };
+  target(J::kNeckBase, J::kNeckBase);
+  target(J::kHead, J::kHead);
+  for (auto [left, right] : {std::pair{J::kLeftShoulder, J::kRightShoulder}, {J::kLeftElbow, J::kRightElbow},
+                             {J::kLeftWrist, J::kRightWrist}}) {
+    target(left, right);
+    target(right, left);
+  }
+  // The torso and head turned about the torso's long axis (its part z axis):
+  // the torso keeps the space it fills, leaning the same way.
+  const Eigen::Vector3d axis = body.WorldFromPart(sq::Part::kTorso).linear().col(2);
+  const Eigen::Matrix3d turn = Eigen::AngleAxisd(M_PI, axis).toRotationMatrix();
+  for (sq::Part part : {sq::Part::kTorso, sq::Part::kHead}) {
+    const int p = static_cast<int>(part);
+    targets.part_rotations[p] = turn * body.WorldFromPart(part).linear();
+    targets.part_rotation_weights[p] = 1.0;
+  }
+  IkOptions options;
+  options.upper_body_only = true;
+  // Starting points: psi_t turned, the arm angles exchanged or kept.
+  sq::FullBodyPose exchanged = full;
+  exchanged[pi::kTorsoPsi] += M_PI;
+  sq::FullBodyPose kept = exchanged;
+  for (int k = 0; k < 4; ++k) std::swap(exchanged[pi::kLeftShoulderPhi + k], exchanged[pi::kRightShoulderPhi + k]);
+  IkResult best;
+  bool have = false;
+  for (const sq::FullBodyPose& start : {exchanged, kept}) {
+    options.prior_pose = start;
+    IkResult r = FitPose(shape, targets, start, options);
+    if (!have || r.final_cost < best.final_cost) {
+      best = r;
+      have = true;
+    }
+  }
+  if (joint_rms) *joint_rms = best.joint_rms;
+  sq::UpperBodyPose twin = best.pose.UpperBody();
+  twin.Canonicalize();
+  return twin;
 }
 
 }  // namespace mvpose::tracking

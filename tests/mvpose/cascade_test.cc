@@ -23,6 +23,7 @@
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
 #include "mvpose/training.h"
+#include "mvpose/tracking/inverse_kinematics.h"
 
 namespace mvpose {
 namespace {
@@ -157,6 +158,41 @@ TEST(Cascade, MonotoneLikelihoodNeverPenalisesABetterFit) {
   EXPECT_GE(lik(better, true), lik(typical, true));
   EXPECT_GT(lik(typical, true), lik(worse, true));
   EXPECT_DOUBLE_EQ(lik(worse, true), lik(worse, false));
+}
+
+// Direction of the shoulder line (right to left) in the ground plane.
+Eigen::Vector2d ShoulderLine(const sq::BodyShape& shape, const sq::UpperBodyPose& pose) {
+  const sq::PosedBody b = sq::PoseBody(shape, pose);
+  return (b.JointOf(sq::Joint::kLeftShoulder) - b.JointOf(sq::Joint::kRightShoulder)).head<2>().normalized();
+}
+
+TEST(Cascade, TwinTestTurnsATurnedPoseBackToTheTruth) {
+  // Started from the truth's front/back-turned twin, local optimisation
+  // alone stays turned (the silhouettes agree); with optimise.twins it
+  // compares the optimised twin of its result, i.e. the truth, and keeps it.
+  const Fixture& fx = Clean();
+  int turned_back = 0, frames = 0;
+  for (int f = 0; f < 4; ++f) {
+    PreparedFrame p = Prepare(f);
+    ASSERT_GE(p.frame.views.size(), 2u);
+    const sq::UpperBodyPose twin = tracking::TurnedTwin(fx.shape, p.truth);
+    const Eigen::Vector2d truth_line = ShoulderLine(fx.shape, p.truth);
+    ASSERT_LT(ShoulderLine(fx.shape, twin).dot(truth_line), -0.9);
+    PipelineConfig config;
+    Recogniser plain(*fx.model, fx.dataset->calibration(), config);
+    config.Set("optimise.twins", "true");
+    Recogniser with_twins(*fx.model, fx.dataset->calibration(), config);
+    const sq::UpperBodyPose kept = plain.OptimisePoses(p.frame, {twin}).at(0);
+    const sq::UpperBodyPose tested = with_twins.OptimisePoses(p.frame, {twin}).at(0);
+    EXPECT_LT(ShoulderLine(fx.shape, kept).dot(truth_line), 0.0) << "frame " << f;
+    ++frames;
+    if (ShoulderLine(fx.shape, tested).dot(truth_line) > 0.9) {
+      ++turned_back;
+      EXPECT_LT(sq::PoseDistance(sq::PoseBody(fx.shape, tested), sq::PoseBody(fx.shape, p.truth)), 0.06)
+          << "frame " << f;
+    }
+  }
+  EXPECT_EQ(turned_back, frames);
 }
 
 TEST(Training, RenderingClassesAlsoLearnFromLocallyOptimisedPoses) {
@@ -334,7 +370,7 @@ TEST(TrackingExperiment, ReusesAGeneratedSceneOnlyForTheSameSeedAndFrames) {
   EXPECT_NE(SceneReuseMismatch(info, so), "");
 }
 
-TEST(TrackingExperiment, HeadingRangeUnwrapsFullTurns) {
+TEST(TrackingExperiment, HeadingRangeAndHeadingsOverTimeUnwrapFullTurns) {
   // The shoulder line turned by 10 degrees per frame for 40 frames: 390
   // degrees in all, across the +-180 seam several times.
   std::vector<FrameRecord> truth;
@@ -351,6 +387,39 @@ TEST(TrackingExperiment, HeadingRangeUnwrapsFullTurns) {
     truth.push_back(r);
   }
   EXPECT_NEAR(HeadingRangeDegrees(truth), 390.0, 1e-6);
+
+  // Estimates: one that follows the turn, one turned front to back
+  // (rotated by another 180 degrees), one missing in frame 5 and 2 m away
+  // in frame 6 (not a match).
+  auto rotated = [&](const FrameRecord& r, double degrees, const Eigen::Vector3d& shift) {
+    FrameRecord out = r;
+    PersonRecord& p = out.people.front();
+    const Eigen::Vector3d c = p.LocationOf(sq::Location::kTorsoCentre);
+    const Eigen::AngleAxisd turn(degrees * M_PI / 180, Eigen::Vector3d::UnitZ());
+    for (auto& l : p.locations) l = c + turn * (l - c) + shift;
+    return out;
+  };
+  std::vector<FrameRecord> follows, turned, gaps;
+  for (const FrameRecord& r : truth) {
+    follows.push_back(rotated(r, 0, Eigen::Vector3d::Zero()));
+    turned.push_back(rotated(r, 180, Eigen::Vector3d::Zero()));
+    if (r.frame == 5) continue;
+    gaps.push_back(rotated(r, 0, r.frame == 6 ? Eigen::Vector3d(2, 0, 0) : Eigen::Vector3d::Zero()));
+  }
+  const HeadingSeries h = HeadingsOverTime(truth, {&follows, &turned, &gaps});
+  ASSERT_EQ(h.frame.size(), 40u);
+  ASSERT_EQ(h.estimates.size(), 3u);
+  for (int f = 0; f < 40; ++f) {
+    EXPECT_EQ(h.frame[f], f);
+    EXPECT_NEAR(h.truth[f] - h.truth[0], 10.0 * f, 1e-6) << f;
+    EXPECT_NEAR(h.estimates[0][f], h.truth[f], 1e-6) << f;
+    EXPECT_NEAR(std::abs(h.estimates[1][f] - h.truth[f]), 180.0, 1e-6) << f;
+    if (f == 5 || f == 6) {
+      EXPECT_TRUE(std::isnan(h.estimates[2][f])) << f;
+    } else {
+      EXPECT_NEAR(h.estimates[2][f], h.truth[f], 1e-6) << f;
+    }
+  }
   truth.resize(1);
   EXPECT_NEAR(HeadingRangeDegrees(truth), 0.0, 1e-12);
 }

@@ -5,6 +5,7 @@
 #include <iostream>
 #include <limits>
 #include <random>
+#include <utility>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -153,6 +154,53 @@ TEST(InverseKinematics, PoseFromPartFramesIsExactForModelFrames) {
     for (int p = 0; p < sq::kNumFullBodyParts; ++p)
       EXPECT_THAT(read.world_from_part[p].matrix(), EigenNear(body.world_from_part[p].matrix(), 1e-9)) << p;
   }
+}
+
+TEST(InverseKinematics, TurnedTwinExchangesTheArmsOfTheTurnedTorso) {
+  const sq::BodyShape shape = sq::BodyShape::Generic();
+  std::mt19937 rng(17);
+  using J = sq::Joint;
+  const std::array<std::pair<J, J>, 8> exchanged = {{{J::kNeckBase, J::kNeckBase},
+                                                     {J::kHead, J::kHead},
+                                                     {J::kLeftShoulder, J::kRightShoulder},
+                                                     {J::kLeftElbow, J::kRightElbow},
+                                                     {J::kLeftWrist, J::kRightWrist},
+                                                     {J::kRightShoulder, J::kLeftShoulder},
+                                                     {J::kRightElbow, J::kLeftElbow},
+                                                     {J::kRightWrist, J::kLeftWrist}}};
+  int exact = 0;
+  constexpr int kPoses = 40;
+  for (int n = 0; n < kPoses; ++n) {
+    const sq::UpperBodyPose pose = RandomPose(rng).UpperBody();
+    double rms = -1;
+    const sq::UpperBodyPose twin = TurnedTwin(shape, pose, &rms);
+    const sq::PosedBody a = sq::PoseBody(shape, pose), b = sq::PoseBody(shape, twin);
+    const Eigen::Vector3d axis = a.WorldFromPart(sq::Part::kTorso).linear().col(2);
+    const Eigen::Matrix3d turn = Eigen::AngleAxisd(M_PI, axis).toRotationMatrix();
+    // The joints, recomputed here, against the exchanged ones.
+    double sum = 0, worst = 0;
+    for (const auto& [j, from] : exchanged) {
+      const double d = (b.JointOf(j) - a.JointOf(from)).norm();
+      sum += d * d;
+      worst = std::max(worst, d);
+    }
+    EXPECT_NEAR(std::sqrt(sum / exchanged.size()), rms, 1e-9) << "pose " << n;
+    if (worst < 0.01) ++exact;
+    // The torso is turned by 180 degrees about its axis and stays where it was.
+    EXPECT_LT((b.WorldFromPart(sq::Part::kTorso).linear() - turn * a.WorldFromPart(sq::Part::kTorso).linear())
+                  .norm(),
+              0.02)
+        << "pose " << n;
+    EXPECT_LT((twin.position() - pose.position()).norm(), 0.01) << "pose " << n;
+    // The twin's heading differs by 180 degrees: its shoulder line is reversed.
+    const Eigen::Vector3d sa = a.JointOf(J::kLeftShoulder) - a.JointOf(J::kRightShoulder);
+    const Eigen::Vector3d sb = b.JointOf(J::kLeftShoulder) - b.JointOf(J::kRightShoulder);
+    EXPECT_LT(sa.head<2>().normalized().dot(sb.head<2>().normalized()), -0.99) << "pose " << n;
+  }
+  // Every random pose within Table A.1 has a twin within 1 cm at each joint.
+  EXPECT_EQ(exact, kPoses);
+  EXPECT_THROW(TurnedTwin(shape, sq::UpperBodyPose(sq::UpperBodyPose::Vector::Constant(NAN))),
+               std::invalid_argument);
 }
 
 TEST(InverseKinematics, RejectsBadInput) {

@@ -99,14 +99,30 @@ struct TrackingExperimentReport {
 // Range of the unwrapped heading of the first ground-truth person (degrees).
 double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth);
 
+// The heading over time (the direction of the shoulder line, right to left
+// shoulder, in the ground plane; degrees): `frame` and `truth` for every
+// frame with a ground-truth person (its first person), unwrapped; per
+// estimate file, the truth's value plus the wrapped difference of the
+// estimate nearest that person's torso (within match_radius metres; NaN if
+// none), so an estimate turned front to back lies 180 degrees off the
+// truth's line and one that follows a turn stays on it.
+struct HeadingSeries {
+  std::vector<int> frame;
+  std::vector<double> truth;
+  std::vector<std::vector<double>> estimates;  // one per estimate file, same length as frame
+};
+HeadingSeries HeadingsOverTime(const std::vector<FrameRecord>& ground_truth,
+                               const std::vector<const std::vector<FrameRecord>*>& estimates,
+                               double match_radius = 1.0);
+
 // Why an existing dataset cannot stand for the scene `options` would
 // generate ("" = it can): the seed and frame count its generator recorded
 // must be the options' (a motion clip shorter than the frames asked for
 // writes fewer frames); without that record, its frame count must match.
 std::string SceneReuseMismatch(const DatasetInfo& existing, const SynthOptions& options);
 
-// Runs the experiment; writes per scene <out_dir>/<name>/poses-*.jsonl and
-// error.png, and <out_dir>/table.md. `progress` gets one line per step.
+// Runs the experiment; writes per scene <out_dir>/<name>/poses-*.jsonl,
+// error.png and heading.png (HeadingsOverTime), and <out_dir>/table.md. `progress` gets one line per step.
 // Throws std::invalid_argument for invalid options, std::runtime_error
 // for a dataset without ground truth.
 TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, const TrackingExperimentOptions& options,

@@ -48,6 +48,12 @@ struct PipelineConfig {
   int optimise_iterations = 80;   // local optimisation
   double optimise_penalty_weight = 0.5;
   bool optimise = true;
+  // The front/back test (an extension, docs/local-optimisation.md §3):
+  // each optimised pose's turned twin (tracking::TurnedTwin) is optimised
+  // as well, and the one with the lower energy E_s + mu E_p is kept.
+  // Silhouettes hardly tell a pose from its twin; the contour term on the
+  // visible (occlusion-aware) rim and the joint bounds of E_p do.
+  bool optimise_twins = false;
   // Temporal integration (`mvpose run --mode track`): K_traj, T, lambda,
   // the delay of the final decision, the detections entering the trellis
   // and the predictions per frame (tracking.md §3-4).
@@ -161,7 +167,8 @@ class Recogniser {
   std::vector<Hypothesis> VerifyPoses(const PersonFrame& frame, const std::vector<sq::UpperBodyPose>& poses) const;
   // The local pose optimisation of the cascade (optimise.*) on given poses,
   // in order (in parallel); the poses unchanged when optimise.enabled is
-  // false.
+  // false. With optimise.twins, each result is the better of the pose and
+  // its turned twin, both optimised.
   std::vector<sq::UpperBodyPose> OptimisePoses(const PersonFrame& frame,
                                                const std::vector<sq::UpperBodyPose>& poses) const;
 

@@ -80,4 +80,20 @@ IkResult FitPose(const sq::BodyShape& shape, const std::array<Eigen::Vector3d, s
 sq::FullBodyPose PoseFromPartFrames(
     const std::array<Eigen::Isometry3d, sq::kNumFullBodyParts>& world_from_part);
 
+// The front/back-turned twin of an upper-body pose: the torso and head
+// turned by 180 degrees about the torso's long axis (the vertical for an
+// upright torso; the torso keeps the space it fills), and each arm put where
+// the other one was (the left elbow and wrist at the right ones' positions
+// and vice versa). A pose and its twin have nearly the same silhouettes
+// from every side; they differ in which parts occlude which, in the
+// direction the elbows bend and in the texture. Fitted by FitPose (upper
+// body) to the exchanged joints and the turned torso and head rotations,
+// from two starting points (the arm angles exchanged, and mirrored); the
+// better fit is returned. *joint_rms (if given) is its RMS joint distance
+// (m) to the exchanged joints: a few millimetres when the twin exists
+// within the model's joints, more when an arm cannot reach. Throws
+// std::invalid_argument for an invalid shape or a non-finite pose.
+sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose& pose,
+                             double* joint_rms = nullptr);
+
 }  // namespace mvpose::tracking
