@@ -45,6 +45,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     int max_candidates = 0;
     bool true_masks = false;
     bool select_only = false;
+    bool twins = false;
     std::string overlay;
     int overlay_height = 360;
     int threads = 0;
@@ -81,6 +82,9 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
       ->capture_default_str();
   cmd->add_flag("--true-masks", a->true_masks, "Use the dataset's true foreground masks (diagnostics)");
   cmd->add_flag("--select-only", a->select_only, "Only select the frames; write the initial shape");
+  cmd->add_flag("--twins", a->twins,
+                "Front/back test: fit also to the selected poses turned front to back (arms exchanged) and keep "
+                "the better fit (docs/adaptation.md §4)");
   cmd->add_option("--overlay", a->overlay,
                   "Write DIR/frame_<F>.png per selected frame: every view cut to the person, with the model "
                   "before (grey) and after (magenta) the fit, and the ground truth (green) when the dataset "
@@ -114,6 +118,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     options.selection.num_frames = a->frames;
     options.selection.seed = a->seed;
     options.select_only = a->select_only;
+    options.twins = a->twins;
     options.poses_source = a->poses;
     options.shape.seed = a->seed;
     options.shape.optimizer = adapt::ParseShapeOptimizer(a->optimizer);
@@ -132,6 +137,10 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     if (r.adapted) {
       std::cout << "objective: " << Fixed(r.objective_before, 4) << " -> " << Fixed(r.objective_after, 4) << " ("
                 << r.iterations << " iterations, " << a->optimizer << ")\n";
+      if (r.other_objective_after) {
+        std::cout << "front/back test: " << (r.turned ? "the poses turned front to back fit better" : "the poses as given fit better")
+                  << " (the other fit's objective " << Fixed(*r.other_objective_after, 4) << ")\n";
+      }
     }
     if (r.vertex_error_before_cm && r.adapted) {
       std::cout << "model vertex error to the subject's shape: " << Fixed(*r.vertex_error_before_cm, 2) << " -> "

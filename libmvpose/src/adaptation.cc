@@ -22,6 +22,7 @@
 #include "mvpose/sq/kinematics.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/sq/superquadric.h"
+#include "mvpose/tracking/inverse_kinematics.h"
 
 namespace mvpose {
 namespace {
@@ -413,15 +414,35 @@ AdaptResult AdaptDatasetShape(AdaptationObservations& observations, const std::v
   t0 = Clock::now();
   const bool unchanged = !options.unchanged_selection.empty() && result.selected_frames == options.unchanged_selection;
   if (!options.select_only && !unchanged) {
-    report("shape adaptation", 0, 1);
-    const adapt::ShapeAdaptationResult fit = adapt::AdaptShape(options.initial_shape, selected, options.shape);
+    report("shape adaptation", 0, options.twins ? 2 : 1);
+    adapt::ShapeAdaptationResult fit = adapt::AdaptShape(options.initial_shape, selected, options.shape);
+    if (options.twins) {
+      report("shape adaptation", 1, 2);
+      // The same frames and observations (the regions hardly depend on the
+      // turn), the poses turned.
+      std::vector<adapt::AdaptationFrame> turned = selected;
+      for (std::size_t i = 0; i < turned.size(); ++i) {
+        const sq::FullBodyPose& p = result.initial_poses[i];
+        turned[i].pose = track.standing_legs[pick[result.selection.selected[i]]]
+                             ? StandingPose(options.initial_shape,
+                                            tracking::TurnedTwin(options.initial_shape, p.UpperBody()))
+                             : tracking::TurnedTwin(options.initial_shape, p);
+      }
+      adapt::ShapeAdaptationResult other = adapt::AdaptShape(options.initial_shape, turned, options.shape);
+      if (other.objective_after < fit.objective_after) {
+        std::swap(fit, other);
+        result.turned = true;
+        for (std::size_t i = 0; i < turned.size(); ++i) result.initial_poses[i] = turned[i].pose;
+      }
+      result.other_objective_after = other.objective_after;
+    }
     result.shape = fit.shape;
     result.poses = fit.poses;
     result.objective_before = fit.objective_before;
     result.objective_after = fit.objective_after;
     result.iterations = fit.iterations;
     result.adapted = true;
-    report("shape adaptation", 1, 1);
+    report("shape adaptation", options.twins ? 2 : 1, options.twins ? 2 : 1);
   }
   result.adaptation_seconds = Since(t0);
 

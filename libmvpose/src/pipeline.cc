@@ -487,9 +487,12 @@ std::vector<sq::UpperBodyPose> Recogniser::OptimisePoses(const PersonFrame& fram
   out.reserve(results.size());
   for (const auto& r : results) out.push_back(r.pose);
   if (config_.optimise_twins) {
+    // The twins of the inputs, so that both are optimised alike from
+    // equally good starts (a twin of an optimised pose would start nearer
+    // its optimum and win more often than it should).
     std::vector<sq::UpperBodyPose> twins;
-    twins.reserve(out.size());
-    for (const sq::UpperBodyPose& p : out) twins.push_back(tracking::TurnedTwin(model_->shape, p));
+    twins.reserve(poses.size());
+    for (const sq::UpperBodyPose& p : poses) twins.push_back(tracking::TurnedTwin(model_->shape, p));
     const auto turned = optimiser_->optimizer->OptimizeMany(twins, views);
     for (std::size_t i = 0; i < out.size(); ++i)
       if (turned[i].energy_after < results[i].energy_after) out[i] = turned[i].pose;

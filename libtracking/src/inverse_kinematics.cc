@@ -325,9 +325,10 @@ sq::FullBodyPose PoseFromPartFrames(
 
 namespace mvpose::tracking {
 
-sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose& pose, double* joint_rms) {
-  if (!pose.IsFinite()) throw std::invalid_argument("TurnedTwin: the pose is not finite");
-  const sq::FullBodyPose full = pose.ToFullBody();
+namespace {
+
+sq::FullBodyPose Twin(const sq::BodyShape& shape, const sq::FullBodyPose& full, bool legs, double* joint_rms) {
+  if (!full.IsFinite()) throw std::invalid_argument("TurnedTwin: the pose is not finite");
   const sq::PosedBody body = sq::PoseBody(shape, full);
   IkTargets targets;
   targets.joint_weights.fill(0.0);
@@ -338,8 +339,13 @@ sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose
   };
   target(J::kNeckBase, J::kNeckBase);
   target(J::kHead, J::kHead);
-  for (auto [left, right] : {std::pair{J::kLeftShoulder, J::kRightShoulder}, {J::kLeftElbow, J::kRightElbow},
-                             {J::kLeftWrist, J::kRightWrist}}) {
+  std::vector<std::pair<J, J>> pairs = {
+      {J::kLeftShoulder, J::kRightShoulder}, {J::kLeftElbow, J::kRightElbow}, {J::kLeftWrist, J::kRightWrist}};
+  if (legs) {
+    pairs.insert(pairs.end(),
+                 {{J::kLeftHip, J::kRightHip}, {J::kLeftKnee, J::kRightKnee}, {J::kLeftAnkle, J::kRightAnkle}});
+  }
+  for (auto [left, right] : pairs) {
     target(left, right);
     target(right, left);
   }
@@ -353,12 +359,15 @@ sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose
     targets.part_rotation_weights[p] = 1.0;
   }
   IkOptions options;
-  options.upper_body_only = true;
-  // Starting points: psi_t turned, the arm angles exchanged or kept.
+  options.upper_body_only = !legs;
+  // Starting points: psi_t turned, the limb angles exchanged or kept.
   sq::FullBodyPose exchanged = full;
   exchanged[pi::kTorsoPsi] += M_PI;
   sq::FullBodyPose kept = exchanged;
-  for (int k = 0; k < 4; ++k) std::swap(exchanged[pi::kLeftShoulderPhi + k], exchanged[pi::kRightShoulderPhi + k]);
+  for (int k = 0; k < 4; ++k) {
+    std::swap(exchanged[pi::kLeftShoulderPhi + k], exchanged[pi::kRightShoulderPhi + k]);
+    if (legs) std::swap(exchanged[pi::kLeftHipPhi + k], exchanged[pi::kRightHipPhi + k]);
+  }
   IkResult best;
   bool have = false;
   for (const sq::FullBodyPose& start : {exchanged, kept}) {
@@ -370,9 +379,21 @@ sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose
     }
   }
   if (joint_rms) *joint_rms = best.joint_rms;
-  sq::UpperBodyPose twin = best.pose.UpperBody();
+  best.pose.Canonicalize();
+  return best.pose;
+}
+
+}  // namespace
+
+sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose& pose, double* joint_rms) {
+  if (!pose.IsFinite()) throw std::invalid_argument("TurnedTwin: the pose is not finite");
+  sq::UpperBodyPose twin = Twin(shape, pose.ToFullBody(), /*legs=*/false, joint_rms).UpperBody();
   twin.Canonicalize();
   return twin;
+}
+
+sq::FullBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::FullBodyPose& pose, double* joint_rms) {
+  return Twin(shape, pose, /*legs=*/true, joint_rms);
 }
 
 }  // namespace mvpose::tracking

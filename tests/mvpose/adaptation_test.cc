@@ -19,6 +19,7 @@
 #include "mvpose/sq/kinematics.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
+#include "mvpose/tracking/inverse_kinematics.h"
 #include "test_utils.h"
 
 namespace mvpose {
@@ -247,6 +248,44 @@ TEST_F(AdaptationTest, AdaptDatasetShapeWithTrueShapePoses) {
   EXPECT_TRUE(r.adapted);
   EXPECT_LT(r.objective_after, r.objective_before);
   EXPECT_LT(*r.vertex_error_after_cm, *r.vertex_error_before_cm);
+}
+
+TEST_F(AdaptationTest, TwinTestKeepsTruePosesAndTurnsTheirTwinsBack) {
+  // From the ground truth the fit to the poses as given is the better one;
+  // from the truth turned front to back (every frame), the fit to their
+  // twins, i.e. back to the truth.
+  const Dataset& ds = *dataset_;
+  const std::vector<FrameRecord> gt = ds.LoadGroundTruth();
+  const sq::BodyShape generic = sq::BodyShape::Generic();
+  std::vector<FrameRecord> turned = gt;
+  for (FrameRecord& r : turned)
+    for (PersonRecord& p : r.people) p.full_pose = tracking::TurnedTwin(generic, p.full_pose);
+  AdaptOptions options;
+  options.selection.num_frames = 3;
+  options.selection.iterations = 2000;
+  options.shape.max_iterations = 120;
+  options.twins = true;
+  const AdaptResult from_truth = AdaptDatasetShape(ds, gt, options);
+  const AdaptResult from_twins = AdaptDatasetShape(ds, turned, options);
+  ASSERT_TRUE(from_truth.other_objective_after && from_twins.other_objective_after);
+  std::printf("[ twins    ] from the truth: kept %.3f, turned %.3f; from the twins: kept %.3f, turned %.3f\n",
+              from_truth.turned ? *from_truth.other_objective_after : from_truth.objective_after,
+              from_truth.turned ? from_truth.objective_after : *from_truth.other_objective_after,
+              from_twins.turned ? *from_twins.other_objective_after : from_twins.objective_after,
+              from_twins.turned ? from_twins.objective_after : *from_twins.other_objective_after);
+  EXPECT_FALSE(from_truth.turned);
+  EXPECT_LT(from_truth.objective_after, *from_truth.other_objective_after);
+  for (std::size_t i = 0; i < from_truth.selected_frames.size(); ++i)
+    EXPECT_EQ(from_truth.initial_poses[i].vector(), gt[from_truth.selected_frames[i]].people[0].full_pose.vector());
+  EXPECT_TRUE(from_twins.turned);
+  EXPECT_LT(from_twins.objective_after, *from_twins.other_objective_after);
+  ASSERT_EQ(from_twins.initial_poses.size(), from_twins.selected_frames.size());
+  for (std::size_t i = 0; i < from_twins.selected_frames.size(); ++i) {
+    const sq::FullBodyPose& truth = gt[from_twins.selected_frames[i]].people[0].full_pose;
+    EXPECT_LT(sq::PoseDistance(sq::PoseBody(generic, from_twins.initial_poses[i]), sq::PoseBody(generic, truth)), 0.02)
+        << "frame " << from_twins.selected_frames[i];
+  }
+  EXPECT_LT(*from_twins.vertex_error_after_cm, *from_twins.vertex_error_before_cm);
 }
 
 TEST_F(AdaptationTest, ObservationsAreBuiltOnceAndGiveTheSameAdaptation) {

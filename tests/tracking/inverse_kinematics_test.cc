@@ -199,6 +199,30 @@ TEST(InverseKinematics, TurnedTwinExchangesTheArmsOfTheTurnedTorso) {
   }
   // Every random pose within Table A.1 has a twin within 1 cm at each joint.
   EXPECT_EQ(exact, kPoses);
+
+  // Full body: the legs are exchanged too.
+  int exact_full = 0;
+  for (int n = 0; n < kPoses; ++n) {
+    const sq::FullBodyPose pose = RandomPose(rng);
+    double rms = -1;
+    const sq::FullBodyPose twin = TurnedTwin(shape, pose, &rms);
+    const sq::PosedBody a = sq::PoseBody(shape, pose), b = sq::PoseBody(shape, twin);
+    double sum = 0, worst = 0;
+    for (int j = 0; j < sq::kNumJoints; ++j) {
+      // Joint order: neck base, head, then left / right triples of arm and leg.
+      int from = j;
+      if (j >= 2) {
+        const int group = (j - 2) / 6, within = (j - 2) % 6;
+        from = 2 + 6 * group + (within + 3) % 6;
+      }
+      const double d = (b.joints[j] - a.joints[from]).norm();
+      sum += d * d;
+      worst = std::max(worst, d);
+    }
+    EXPECT_NEAR(std::sqrt(sum / sq::kNumJoints), rms, 1e-9) << "pose " << n;
+    if (worst < 0.01) ++exact_full;
+  }
+  EXPECT_EQ(exact_full, kPoses);
   EXPECT_THROW(TurnedTwin(shape, sq::UpperBodyPose(sq::UpperBodyPose::Vector::Constant(NAN))),
                std::invalid_argument);
 }

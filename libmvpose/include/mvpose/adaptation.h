@@ -218,6 +218,12 @@ struct AdaptOptions {
   // Skip the shape fit if the selection picks exactly these dataset frames
   // (on-line adaptation: adapt only when the selected set changes).
   std::vector<int> unchanged_selection;
+  // The front/back test (docs/adaptation.md §4): fit the shape twice, to
+  // the selected frames' poses and to their turned twins
+  // (tracking::TurnedTwin), and keep the fit with the lower objective. A
+  // recovery that follows the person turned front to back fits the
+  // silhouettes as well as the truth, and a shape adapted to it is wrong.
+  bool twins = false;
   std::string poses_source = "poses";  // names the poses in error messages
 };
 
@@ -233,6 +239,10 @@ struct AdaptResult {
   bool adapted = false;                     // AdaptShape ran
   double objective_before = 0;
   double objective_after = 0;
+  // With options.twins: the fit to the turned twins was the better one
+  // (initial_poses are then the twins), and the other fit's objective.
+  bool turned = false;
+  std::optional<double> other_objective_after;
   int iterations = 0;
   int upper_body_only = 0;                  // selected frames' poses that got standing legs
   std::optional<double> vertex_error_before_cm;  // (Q11) to the subject's true shape, if known

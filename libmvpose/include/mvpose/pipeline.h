@@ -50,7 +50,8 @@ struct PipelineConfig {
   bool optimise = true;
   // The front/back test (an extension, docs/local-optimisation.md §3):
   // each optimised pose's turned twin (tracking::TurnedTwin) is optimised
-  // as well, and the one with the lower energy E_s + mu E_p is kept.
+  // as well (from the twin of its start), and the one with the lower
+  // energy E_s + mu E_p is kept.
   // Silhouettes hardly tell a pose from its twin; the contour term on the
   // visible (occlusion-aware) rim and the joint bounds of E_p do.
   bool optimise_twins = false;

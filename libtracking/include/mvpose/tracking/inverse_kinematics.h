@@ -88,12 +88,16 @@ sq::FullBodyPose PoseFromPartFrames(
 // from every side; they differ in which parts occlude which, in the
 // direction the elbows bend and in the texture. Fitted by FitPose (upper
 // body) to the exchanged joints and the turned torso and head rotations,
-// from two starting points (the arm angles exchanged, and mirrored); the
+// from two starting points (psi_t turned, the arm angles exchanged or kept); the
 // better fit is returned. *joint_rms (if given) is its RMS joint distance
 // (m) to the exchanged joints: a few millimetres when the twin exists
 // within the model's joints, more when an arm cannot reach. Throws
 // std::invalid_argument for an invalid shape or a non-finite pose.
 sq::UpperBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::UpperBodyPose& pose,
                              double* joint_rms = nullptr);
+// The same for a full-body pose: the legs are exchanged as well (hips,
+// knees and ankles), and *joint_rms is over all 14 joints.
+sq::FullBodyPose TurnedTwin(const sq::BodyShape& shape, const sq::FullBodyPose& pose,
+                            double* joint_rms = nullptr);
 
 }  // namespace mvpose::tracking
