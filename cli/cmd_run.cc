@@ -112,6 +112,8 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
       ->capture_default_str();
   cmd->add_option("--online-frames", a->online.frames, "On-line adaptation: F, the frames to select")
       ->capture_default_str();
+  cmd->add_flag("--online-twins", a->online.twins,
+                "On-line adaptation: the front/back test of `mvpose adapt --twins` at each fit");
   cmd->add_option("--online-shape-out", a->online.shape_out,
                   "On-line adaptation: write the shape in use at the end to this JSON file");
   cmd->add_flag("--print-config", a->print_config, "Print the configuration (every key with its value) and exit");

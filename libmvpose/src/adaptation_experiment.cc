@@ -169,6 +169,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       ao.selection.seed = options.seed + static_cast<std::uint32_t>(repetition);
       ao.shape.seed = options.seed + static_cast<std::uint32_t>(repetition);
       ao.shape.optimizer = optimizer;
+      ao.twins = options.twins;
       ao.poses_source = generic_file.string();
       say(tag + "step 2: adapting (" + label + ")");
       const AdaptResult r = AdaptDatasetShape(observations, train_poses, ao);
@@ -265,6 +266,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       online.online_adaptation = options.online_options;
       online.online_adaptation.enabled = true;
       online.online_adaptation.frames = options.adapt_frames;
+      online.online_adaptation.twins = options.online_options.twins || options.twins;
       online.online_adaptation.shape_out = dir / "shape-online.json";
       say(tag + "on-line adaptation: recovering frames " + std::to_string(scene.train_first) + ".." +
           std::to_string(scene.test_end - 1) + " from the generic model");

@@ -794,6 +794,7 @@ class OnlineAdapter {
       ao.selection.seed = options_.seed;
       ao.shape.seed = options_.seed;
       ao.unchanged_selection = selection_;
+      ao.twins = options_.twins;
       ao.poses_source = "the frames recovered so far";
       AdaptResult r;
       try {

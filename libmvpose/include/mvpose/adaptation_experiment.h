@@ -76,6 +76,9 @@ struct AdaptationExperimentOptions {
   // 0 = all).
   int max_candidate_frames = 0;
   std::uint32_t seed = 1;
+  // The front/back test of every adaptation (AdaptOptions::twins; the
+  // on-line run takes online_options.twins).
+  bool twins = false;
 
   bool IsValid(std::string* why = nullptr) const;
 };

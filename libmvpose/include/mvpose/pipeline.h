@@ -229,6 +229,8 @@ struct OnlineAdaptationOptions {
   int max_candidate_frames = 40;
   double max_crowded_share = 0.2;
   std::uint32_t seed = 1;
+  // The front/back test of each fit (AdaptOptions::twins).
+  bool twins = false;
   // The last adapted shape is written here at the end (empty = not).
   std::filesystem::path shape_out;
 
