@@ -296,7 +296,7 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
       line("detections + predictions", h.estimates[1], cv::Scalar(200, 90, 30));
       if (scene.has_papf) line("PAPF", h.estimates[2], cv::Scalar(40, 40, 200));
       PlotOptions hp;
-      hp.title = scene.name + ": heading over time (shoulder line; turned front/back = 180 deg off the truth)";
+      hp.title = scene.name + ": heading over time (turned front/back: 180 deg off the truth)";
       hp.x_label = "frame";
       hp.y_label = "heading (deg)";
       const fs::path heading_plot = dir / "heading.png";
