@@ -138,7 +138,8 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
       std::cout << "objective: " << Fixed(r.objective_before, 4) << " -> " << Fixed(r.objective_after, 4) << " ("
                 << r.iterations << " iterations, " << a->optimizer << ")\n";
       if (r.other_objective_after) {
-        std::cout << "front/back test: " << (r.turned ? "the poses turned front to back fit better" : "the poses as given fit better")
+        std::cout << "front/back test: "
+                  << (r.turned ? "the poses turned front to back fit better" : "the poses as given fit better")
                   << " (the other fit's objective " << Fixed(*r.other_objective_after, 4) << ")\n";
       }
     }
