@@ -82,7 +82,8 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
       "(docs/tracking.md §7). Generates the scenes unless --data is given (seeds from --first-seed; even\n"
       "scenes procedural motion with turns, odd scenes motion capture when $MVPOSE_SHARED_DIR or --shared\n"
       "has data/mocap), then writes per scene OUT/<scene>/poses-{tracked,detections,papf}.jsonl and\n"
-      "error.png (error over time), and OUT/table.md (per scene and pooled mean (std) in cm).");
+      "error.png (error over time) and heading.png (true and estimated heading over time), and OUT/table.md\n"
+      "(per scene and pooled mean (std) in cm).");
   cmd->require_subcommand(1);
   AddCommonOptions(tracking, &a->common);
   tracking->add_option("--particles", a->options.papf_particles, "PAPF particles per layer")->capture_default_str();
