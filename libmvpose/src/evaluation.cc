@@ -121,6 +121,12 @@ bool EvaluationOptions::IsValid(std::string* why) const {
   return true;
 }
 
+double ShoulderHeading(const PersonRecord& person) {
+  const Eigen::Vector3d line =
+      person.LocationOf(sq::Location::kRightShoulder) - person.LocationOf(sq::Location::kLeftShoulder);
+  return std::atan2(line.y(), line.x());
+}
+
 EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
                           const std::vector<FrameRecord>& ground_truth,
                           const EvaluationOptions& options) {
@@ -135,10 +141,6 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
   std::map<int, Samples> per_person;
   std::map<int, PersonEvaluation> persons;
   int correct = 0, turned = 0;
-  // Heading of the shoulder line in the ground plane.
-  const auto shoulder_line = [](const PersonRecord& p) -> Eigen::Vector2d {
-    return (p.LocationOf(sq::Location::kRightShoulder) - p.LocationOf(sq::Location::kLeftShoulder)).head<2>();
-  };
 
   for (const auto& [frame, gt] : gt_frames) {
     ++result.frames;
@@ -194,7 +196,9 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
       per_person[truth[g].id].Add(d);
       const double dx = all.pose.back();
       if (dx < options.correct_threshold_m) ++correct;
-      if (shoulder_line(e).dot(shoulder_line(truth[g])) < 0) ++turned;
+      const double offset = std::remainder(ShoulderHeading(e) - ShoulderHeading(truth[g]), 2 * M_PI);
+      if (std::abs(offset) > M_PI / 2) ++turned;
+      if (g == 0) fe.heading_offset_deg = offset * 180 / M_PI;
       frame_sum += dx;
       ++fe.matched;
     }

@@ -60,47 +60,25 @@ bool TrackingExperimentOptions::IsValid(std::string* why) const {
   return true;
 }
 
-namespace {
-
-// Direction of the shoulder line (right to left shoulder) in the ground plane.
-double ShoulderHeading(const PersonRecord& p) {
-  const Eigen::Vector3d line =
-      p.LocationOf(sq::Location::kRightShoulder) - p.LocationOf(sq::Location::kLeftShoulder);
-  return std::atan2(line.y(), line.x());
-}
-
-}  // namespace
-
 HeadingSeries HeadingsOverTime(const std::vector<FrameRecord>& ground_truth,
-                               const std::vector<const std::vector<FrameRecord>*>& estimates,
-                               double match_radius) {
+                               const std::vector<const EvaluationResult*>& evaluations) {
   HeadingSeries h;
-  std::vector<std::map<int, const FrameRecord*>> by_frame(estimates.size());
-  for (std::size_t e = 0; e < estimates.size(); ++e)
-    for (const FrameRecord& r : *estimates[e]) by_frame[e][r.frame] = &r;
-  h.estimates.resize(estimates.size());
+  std::vector<std::map<int, double>> offsets(evaluations.size());
+  for (std::size_t e = 0; e < evaluations.size(); ++e)
+    for (const FrameEvaluation& f : evaluations[e]->per_frame) offsets[e][f.frame] = f.heading_offset_deg;
+  h.estimates.resize(evaluations.size());
   double unwrapped = 0, previous = kNaN;
   for (const FrameRecord& r : ground_truth) {
     if (r.people.empty()) continue;
-    const PersonRecord& truth = r.people.front();
-    const double heading = ShoulderHeading(truth);
+    const double heading = ShoulderHeading(r.people.front());
     unwrapped = std::isnan(previous) ? heading : unwrapped + std::remainder(heading - previous, 2 * M_PI);
     previous = heading;
+    const double truth_deg = unwrapped * 180 / M_PI;
     h.frame.push_back(r.frame);
-    h.truth.push_back(unwrapped * 180 / M_PI);
-    const Eigen::Vector3d torso = truth.LocationOf(sq::Location::kTorsoCentre);
-    for (std::size_t e = 0; e < estimates.size(); ++e) {
-      double value = kNaN, best = match_radius;
-      const auto it = by_frame[e].find(r.frame);
-      if (it != by_frame[e].end()) {
-        for (const PersonRecord& p : it->second->people) {
-          const double d = (p.LocationOf(sq::Location::kTorsoCentre) - torso).norm();
-          if (d > best) continue;
-          best = d;
-          value = (unwrapped + std::remainder(ShoulderHeading(p) - heading, 2 * M_PI)) * 180 / M_PI;
-        }
-      }
-      h.estimates[e].push_back(value);
+    h.truth.push_back(truth_deg);
+    for (std::size_t e = 0; e < evaluations.size(); ++e) {
+      const auto it = offsets[e].find(r.frame);
+      h.estimates[e].push_back(it == offsets[e].end() ? kNaN : truth_deg + it->second);
     }
   }
   return h;
@@ -273,14 +251,10 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
 
     // Heading over time: does a tracker follow the turns?
     {
-      const std::vector<FrameRecord> det = ReadFrameRecords(run.detections_only_out), pred = ReadFrameRecords(run.out);
-      std::vector<FrameRecord> papf;
-      std::vector<const std::vector<FrameRecord>*> files = {&det, &pred};
-      if (scene.has_papf) {
-        papf = ReadFrameRecords(dir / "poses-papf.jsonl");
-        files.push_back(&papf);
-      }
-      const HeadingSeries h = HeadingsOverTime(truth, files);
+      std::vector<const EvaluationResult*> evaluations = {&scene.detections.evaluation,
+                                                          &scene.predictions.evaluation};
+      if (scene.has_papf) evaluations.push_back(&scene.papf.evaluation);
+      const HeadingSeries h = HeadingsOverTime(truth, evaluations);
       std::vector<PlotSeries> lines;
       auto line = [&](const std::string& label, const std::vector<double>& y, cv::Scalar colour) {
         PlotSeries s;

@@ -406,7 +406,8 @@ TEST(TrackingExperiment, HeadingRangeAndHeadingsOverTimeUnwrapFullTurns) {
     if (r.frame == 5) continue;
     gaps.push_back(rotated(r, 0, r.frame == 6 ? Eigen::Vector3d(2, 0, 0) : Eigen::Vector3d::Zero()));
   }
-  const HeadingSeries h = HeadingsOverTime(truth, {&follows, &turned, &gaps});
+  const EvaluationResult ef = Evaluate(follows, truth), et = Evaluate(turned, truth), eg = Evaluate(gaps, truth);
+  const HeadingSeries h = HeadingsOverTime(truth, {&ef, &et, &eg});
   ASSERT_EQ(h.frame.size(), 40u);
   ASSERT_EQ(h.estimates.size(), 3u);
   for (int f = 0; f < 40; ++f) {

@@ -16,6 +16,7 @@
 #pragma once
 
 #include <array>
+#include <limits>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -53,7 +54,16 @@ struct FrameEvaluation {
   int people = 0;  // ground-truth people in the frame
   int matched = 0;
   double mean_cm = 0;  // mean pose error of the matched people; NaN if none
+  // ShoulderHeading of the estimate matched to the frame's first
+  // ground-truth person minus the truth's, wrapped to [-180, 180] degrees
+  // (beyond +-90: turned front/back); NaN if that person is not matched.
+  double heading_offset_deg = std::numeric_limits<double>::quiet_NaN();
 };
+
+// Direction (radians, atan2 in the ground plane) of a person's shoulder
+// line, right to left shoulder: the heading of the "turned" count and of
+// heading plots.
+double ShoulderHeading(const PersonRecord& person);
 
 struct EvaluationResult {
   double mean_cm = 0;  // (Q10) over all matched person-frames; NaN if none

@@ -99,21 +99,20 @@ struct TrackingExperimentReport {
 // Range of the unwrapped heading of the first ground-truth person (degrees).
 double HeadingRangeDegrees(const std::vector<FrameRecord>& ground_truth);
 
-// The heading over time (the direction of the shoulder line, right to left
-// shoulder, in the ground plane; degrees): `frame` and `truth` for every
-// frame with a ground-truth person (its first person), unwrapped; per
-// estimate file, the truth's value plus the wrapped difference of the
-// estimate nearest that person's torso (within match_radius metres; NaN if
-// none), so an estimate turned front to back lies 180 degrees off the
-// truth's line and one that follows a turn stays on it.
+// The heading over time (ShoulderHeading, degrees): `frame` and `truth`
+// for every frame with a ground-truth person (its first person),
+// unwrapped; per evaluation of an estimate file against this ground truth
+// (Evaluate), the truth's value plus the frame's heading_offset_deg (NaN
+// where that person is not matched), so an estimate turned front to back
+// lies 180 degrees off the truth's line and one that follows a turn stays
+// on it.
 struct HeadingSeries {
   std::vector<int> frame;
   std::vector<double> truth;
   std::vector<std::vector<double>> estimates;  // one per estimate file, same length as frame
 };
 HeadingSeries HeadingsOverTime(const std::vector<FrameRecord>& ground_truth,
-                               const std::vector<const std::vector<FrameRecord>*>& estimates,
-                               double match_radius = 1.0);
+                               const std::vector<const EvaluationResult*>& evaluations);
 
 // Why an existing dataset cannot stand for the scene `options` would
 // generate ("" = it can): the seed and frame count its generator recorded
