@@ -166,6 +166,20 @@ bool MatchOptions::IsValid(std::string* why) const {
   return true;
 }
 
+MatchStats& MatchStats::operator+=(const MatchStats& o) {
+  for (int l = 0; l < kTreeLevels; ++l) {
+    evaluated[l] += o.evaluated[l];
+    passed[l] += o.passed[l];
+  }
+  root_locations += o.root_locations;
+  leaf_matches_before_nms += o.leaf_matches_before_nms;
+  leaf_matches += o.leaf_matches;
+  poses += o.poses;
+  budget_exhausted = budget_exhausted || o.budget_exhausted;
+  seconds += o.seconds;
+  return *this;
+}
+
 std::string MatchStats::ToString() const {
   std::ostringstream s;
   s << "root locations " << root_locations << "; evaluated/passed per level:";

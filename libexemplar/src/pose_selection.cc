@@ -1,6 +1,7 @@
 #include "mvpose/exemplar/pose_selection.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <stdexcept>
 #include <unordered_map>
@@ -154,52 +155,49 @@ std::vector<PoseCandidate> ScoreLeafMatches(const ExemplarTree& tree, const View
   return out;
 }
 
-std::vector<int> SuppressByPoseDistance(
-    const std::vector<std::array<Eigen::Vector3d, sq::kNumLocations>>& locations, double radius,
-    int max_keep) {
-  std::vector<int> kept;
-  if (locations.empty()) return kept;
-  // d_x < r implies every location is within |B| r; hash kept items by the
-  // cell of one location (the left wrist, the one that moves most) with
-  // cells of that size, so that only the 27 neighbouring cells can hold a
-  // neighbour.
-  const double cell = std::max(radius * sq::kNumLocations, 1e-9);
-  const int probe = static_cast<int>(sq::Location::kLeftWrist);
-  struct KeyHash {
-    std::size_t operator()(const std::array<std::int64_t, 3>& k) const {
-      return static_cast<std::size_t>(k[0] * 73856093LL ^ k[1] * 19349663LL ^ k[2] * 83492791LL);
-    }
-  };
-  std::unordered_map<std::array<std::int64_t, 3>, std::vector<int>, KeyHash> grid;
-  auto cell_of = [&](const Eigen::Vector3d& p) {
-    return std::array<std::int64_t, 3>{static_cast<std::int64_t>(std::floor(p.x() / cell)),
-                                       static_cast<std::int64_t>(std::floor(p.y() / cell)),
-                                       static_cast<std::int64_t>(std::floor(p.z() / cell))};
-  };
-  const double limit = radius * sq::kNumLocations;  // sum of distances < limit
-  for (std::size_t i = 0; i < locations.size(); ++i) {
-    const auto c = cell_of(locations[i][probe]);
-    bool suppressed = false;
-    if (radius > 0) {
-      for (int dz = -1; dz <= 1 && !suppressed; ++dz)
-        for (int dy = -1; dy <= 1 && !suppressed; ++dy)
-          for (int dx = -1; dx <= 1 && !suppressed; ++dx) {
-            const auto it = grid.find({c[0] + dx, c[1] + dy, c[2] + dz});
-            if (it == grid.end()) continue;
-            for (int k : it->second) {
-              double sum = 0;
-              for (int l = 0; l < sq::kNumLocations && sum < limit; ++l)
-                sum += (locations[i][l] - locations[k][l]).norm();
-              if (sum < limit) {
-                suppressed = true;
-                break;
-              }
-            }
+PoseSuppressor::PoseSuppressor(double radius)
+    // d_x < r implies every location is within |B| r: cells of that size
+    // around one location (the left wrist, the one that moves most) hold
+    // every possible neighbour in the 27 cells around an item's own.
+    : radius_(radius), cell_(std::max(radius * sq::kNumLocations, 1e-9)) {}
+
+std::size_t PoseSuppressor::CellHash::operator()(const std::array<std::int64_t, 3>& k) const {
+  return static_cast<std::size_t>(k[0] * 73856093LL ^ k[1] * 19349663LL ^ k[2] * 83492791LL);
+}
+
+std::array<std::int64_t, 3> PoseSuppressor::CellOf(const Eigen::Vector3d& p) const {
+  return {static_cast<std::int64_t>(std::floor(p.x() / cell_)), static_cast<std::int64_t>(std::floor(p.y() / cell_)),
+          static_cast<std::int64_t>(std::floor(p.z() / cell_))};
+}
+
+bool PoseSuppressor::Offer(const PoseLocations& locations) {
+  constexpr int kProbe = static_cast<int>(sq::Location::kLeftWrist);
+  const auto c = CellOf(locations[kProbe]);
+  if (radius_ > 0) {
+    const double limit = radius_ * sq::kNumLocations;  // sum of distances < limit
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          const auto it = grid_.find({c[0] + dx, c[1] + dy, c[2] + dz});
+          if (it == grid_.end()) continue;
+          for (int k : it->second) {
+            double sum = 0;
+            for (int l = 0; l < sq::kNumLocations && sum < limit; ++l) sum += (locations[l] - kept_[k][l]).norm();
+            if (sum < limit) return false;
           }
-    }
-    if (suppressed) continue;
+        }
+  }
+  grid_[c].push_back(static_cast<int>(kept_.size()));
+  kept_.push_back(locations);
+  return true;
+}
+
+std::vector<int> SuppressByPoseDistance(const std::vector<PoseLocations>& locations, double radius, int max_keep) {
+  std::vector<int> kept;
+  PoseSuppressor nms(radius);
+  for (std::size_t i = 0; i < locations.size(); ++i) {
+    if (!nms.Offer(locations[i])) continue;
     kept.push_back(static_cast<int>(i));
-    grid[c].push_back(static_cast<int>(i));
     if (max_keep > 0 && static_cast<int>(kept.size()) >= max_keep) break;
   }
   return kept;
@@ -227,6 +225,162 @@ std::vector<PoseCandidate> SelectPoses(std::vector<PoseCandidate> candidates, co
   const std::vector<int> kept = SuppressByPoseDistance(locations, options.nms_distance, max_keep);
   out.reserve(kept.size());
   for (int i : kept) out.push_back(candidates[i]);
+  return out;
+}
+
+SelectionStats& SelectionStats::operator+=(const SelectionStats& o) {
+  leaf_matches += o.leaf_matches;
+  scored += o.scored;
+  embedded += o.embedded;
+  poses += o.poses;
+  return *this;
+}
+
+namespace {
+
+// A leaf match in the selection heap: its (E8) score, exact or an upper bound.
+struct RankedMatch {
+  double score = 0;
+  bool exact = false;
+  float chamfer_bi = 0;  // with exact
+  int view = 0;          // view_index
+  std::uint32_t leaf = 0;
+  std::uint32_t order = 0;  // position in the pooled list (views in turn, matches in order)
+};
+
+// True when a ranks after b: lower score; at equal score a bound before an
+// exact score (it may still tie), then SelectPoses' order (view, leaf) and
+// the pooled order.
+bool RanksAfter(const RankedMatch& a, const RankedMatch& b) {
+  if (a.score != b.score) return a.score < b.score;
+  if (a.exact != b.exact) return a.exact;
+  if (a.view != b.view) return a.view > b.view;
+  if (a.leaf != b.leaf) return a.leaf > b.leaf;
+  return a.order > b.order;
+}
+
+}  // namespace
+
+std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const std::vector<ViewLeafMatches>& views,
+                                                 const LeafDistanceTransforms& leaf_dts,
+                                                 const SelectionLikelihoods* likelihoods, const sq::BodyShape& shape,
+                                                 const std::function<sq::UpperBodyPose(const PoseCandidate&)>& embed,
+                                                 const SelectionOptions& options, SelectionStats* stats) {
+  std::string why;
+  if (!options.IsValid(&why)) throw std::invalid_argument("selection options: " + why);
+  SelectionStats st;
+  // The pooled list: where each match comes from.
+  struct Source {
+    const ViewLeafMatches* view;
+    const LeafMatch* match;
+  };
+  std::vector<Source> pooled;
+  for (const ViewLeafMatches& v : views) {
+    if (!v.view || !v.matches) throw std::invalid_argument("SelectFromLeafMatches: a view has no features or matches");
+    for (const LeafMatch& m : *v.matches) {
+      pooled.push_back({&v, &m});
+      st.poses += tree.nodes()[m.leaf].num_poses;
+    }
+  }
+  st.leaf_matches = static_cast<std::int64_t>(pooled.size());
+  // The bound needs a non-increasing log ratio (the fallback score is one).
+  const bool bounded = !likelihoods || !likelihoods->ratio_pooled.empty();
+  const auto exact_score = [&](const Source& s, float* bi) {
+    const LeafMatch& m = *s.match;
+    const TreeNode& leaf = tree.nodes()[m.leaf];
+    *bi = ChamferBi(tree.points(leaf), leaf_dts.Get(m.leaf), m.x, m.y, s.view->view->edges, s.view->view->dt,
+                    options.crop_pixels)
+              .total();
+    return LeafPoseLogPosterior(tree, m.leaf, *bi, likelihoods);
+  };
+  std::vector<RankedMatch> heap(pooled.size());
+  std::atomic<std::int64_t> scored{0};
+  tbb::parallel_for(std::size_t{0}, pooled.size(), [&](std::size_t i) {
+    const Source& s = pooled[i];
+    RankedMatch& r = heap[i];
+    r.view = s.view->view_index;
+    r.leaf = s.match->leaf;
+    r.order = static_cast<std::uint32_t>(i);
+    if (bounded) {
+      const float forward = ChamferUni(tree.points(tree.nodes()[r.leaf]), 1, s.match->x, s.match->y, s.view->view->dt);
+      const double b = LeafPoseLogPosterior(tree, r.leaf, forward, likelihoods);
+      // Rounding must not put the bound below the exact score.
+      r.score = b + 1e-9 * (1.0 + std::abs(b));
+    } else {
+      r.score = exact_score(s, &r.chamfer_bi);
+      r.exact = true;
+      scored.fetch_add(1, std::memory_order_relaxed);
+    }
+  });
+  std::make_heap(heap.begin(), heap.end(), RanksAfter);
+
+  std::vector<PoseCandidate> out;
+  PoseSuppressor nms(options.nms_distance);
+  const int max_keep = options.max_candidates;
+  const auto full = [&] { return max_keep > 0 && static_cast<int>(out.size()) >= max_keep; };
+  // Candidates in rank order waiting to be placed (in parallel) and offered (in order).
+  std::vector<PoseCandidate> pending;
+  std::vector<PoseLocations> pending_locations;
+  const auto flush = [&] {
+    pending_locations.resize(pending.size());
+    tbb::parallel_for(std::size_t{0}, pending.size(), [&](std::size_t i) {
+      pending_locations[i] = sq::PoseBody(shape, embed(pending[i])).locations;
+    });
+    for (std::size_t i = 0; i < pending.size() && !full(); ++i) {
+      ++st.embedded;
+      if (nms.Offer(pending_locations[i])) out.push_back(pending[i]);
+    }
+    pending.clear();
+  };
+  constexpr std::size_t kScoreBatch = 256, kPlaceBatch = 4096;
+  std::vector<RankedMatch> batch, group;
+  std::vector<std::uint64_t> keys;
+  while (!heap.empty() && !full()) {
+    if (!heap.front().exact) {
+      // Score the bounds at the top (a batch, in parallel) and put them back.
+      batch.clear();
+      while (!heap.empty() && !heap.front().exact && batch.size() < kScoreBatch) {
+        std::pop_heap(heap.begin(), heap.end(), RanksAfter);
+        batch.push_back(heap.back());
+        heap.pop_back();
+      }
+      tbb::parallel_for(std::size_t{0}, batch.size(), [&](std::size_t i) {
+        batch[i].score = exact_score(pooled[batch[i].order], &batch[i].chamfer_bi);
+        batch[i].exact = true;
+      });
+      scored.fetch_add(static_cast<std::int64_t>(batch.size()), std::memory_order_relaxed);
+      for (const RankedMatch& r : batch) {
+        heap.push_back(r);
+        std::push_heap(heap.begin(), heap.end(), RanksAfter);
+      }
+      continue;
+    }
+    // The best match and the exact ties of its leaf in its view: SelectPoses
+    // orders their poses by key, then by pooled order.
+    group.clear();
+    do {
+      std::pop_heap(heap.begin(), heap.end(), RanksAfter);
+      group.push_back(heap.back());
+      heap.pop_back();
+    } while (!heap.empty() && heap.front().exact && heap.front().score == group.front().score &&
+             heap.front().view == group.front().view && heap.front().leaf == group.front().leaf);
+    const auto poses = tree.poses(tree.nodes()[group.front().leaf]);
+    keys.assign(poses.begin(), poses.end());
+    std::sort(keys.begin(), keys.end());
+    for (std::uint64_t key : keys) {
+      for (const RankedMatch& r : group) {
+        const LeafMatch& m = *pooled[r.order].match;
+        pending.push_back({key, r.leaf, r.view, m.x, m.y, r.chamfer_bi, r.score});
+      }
+    }
+    // Place a batch once it could fill what is left to keep (or is large).
+    const std::size_t wanted =
+        max_keep > 0 ? std::min(kPlaceBatch, static_cast<std::size_t>(max_keep) - out.size()) : kPlaceBatch;
+    if (pending.size() >= wanted) flush();
+  }
+  if (!full()) flush();
+  st.scored = scored.load();
+  if (stats) *stats = st;
   return out;
 }
 

@@ -108,22 +108,20 @@ std::vector<Hypothesis> ExemplarHypothesisGenerator::Generate(const PersonFrame&
   if (!frame.tree || !frame.pose_space || !frame.leaf_dts || !frame.shape)
     throw std::invalid_argument("ExemplarHypothesisGenerator: the frame has no tree, pose space or shape");
   stats_.assign(frame.views.size(), {});
-  std::vector<exemplar::PoseCandidate> pooled;
+  std::vector<std::vector<exemplar::LeafMatch>> matches(frame.views.size());
+  std::vector<exemplar::ViewLeafMatches> by_view(frame.views.size());
   for (std::size_t v = 0; v < frame.views.size(); ++v) {
     const exemplar::ViewFeatures& f = frame.views[v].features;
-    const std::vector<exemplar::LeafMatch> matches =
-        exemplar::MatchView(*frame.tree, f, frame.match_likelihoods, options_.match, &stats_[v]);
-    std::vector<exemplar::PoseCandidate> c = exemplar::ScoreLeafMatches(
-        *frame.tree, f, static_cast<int>(v), matches, *frame.leaf_dts, frame.selection_likelihoods,
-        options_.selection);
-    pooled.insert(pooled.end(), c.begin(), c.end());
+    matches[v] = exemplar::MatchView(*frame.tree, f, frame.match_likelihoods, options_.match, &stats_[v]);
+    by_view[v] = {&f, static_cast<int>(v), &matches[v]};
   }
   const auto embed = [&](const exemplar::PoseCandidate& c) {
     const Eigen::Vector3d ray = frame.views[c.view].RayThrough(c.x, c.y);
     return exemplar::ExemplarPoseToWorld(frame.pose_space->PoseOf(c.key), ray, Eigen::Vector3d::Zero());
   };
   const std::vector<exemplar::PoseCandidate> selected =
-      exemplar::SelectPoses(std::move(pooled), *frame.shape, embed, options_.selection);
+      exemplar::SelectFromLeafMatches(*frame.tree, by_view, *frame.leaf_dts, frame.selection_likelihoods,
+                                      *frame.shape, embed, options_.selection, &selection_stats_);
   std::vector<Hypothesis> out(selected.size());
   tbb::parallel_for(std::size_t{0}, selected.size(), [&](std::size_t i) {
     const exemplar::PoseCandidate& c = selected[i];

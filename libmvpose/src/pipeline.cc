@@ -310,6 +310,8 @@ StageTimings& StageTimings::operator+=(const StageTimings& o) {
   tracking += o.tracking;
   adaptation += o.adaptation;
   total += o.total;
+  match += o.match;
+  selection += o.selection;
   return *this;
 }
 
@@ -326,6 +328,22 @@ std::string StageTimings::ToTable(int frames) const {
   row("pre-processing (3.3)", preprocess);
   row("edge features and DTs", features);
   row("exemplar matching + pose selection (3.4)", matching_selection);
+  if (match.root_locations > 0) {
+    row("  of which tree traversal", match.seconds);
+    char buf[200];
+    s << "    (nodes evaluated/passed per level, per frame:";
+    for (int l = 0; l < exemplar::kTreeLevels; ++l) {
+      std::snprintf(buf, sizeof buf, " %.0f/%.0f", match.evaluated[l] / n, match.passed[l] / n);
+      s << buf;
+    }
+    std::snprintf(buf, sizeof buf, "; leaf matches %.0f, %.0f after NMS)\n", match.leaf_matches_before_nms / n,
+                  match.leaf_matches / n);
+    s << buf;
+    std::snprintf(buf, sizeof buf,
+                  "    (pose selection per frame: %.0f of %.0f leaf matches scored by (E3), %.0f of %.0f poses placed)\n",
+                  selection.scored / n, selection.leaf_matches / n, selection.embedded / n, selection.poses / n);
+    s << buf;
+  }
   row("exemplar-based verification (3.5.1)", exemplar_verification);
   row("rendering-based verification (3.5.2)", rendering);
   row("local optimisation (3.5.3)", optimisation);
@@ -433,6 +451,10 @@ std::vector<Hypothesis> Recogniser::RecognisePerson(const PersonFrame& frame, St
   // Positions come from the exemplar verifier's triangulation.
   std::vector<Hypothesis> hyps = generator_->Generate(frame);
   t->matching_selection += Since(t0);
+  if (const auto* g = dynamic_cast<const ExemplarHypothesisGenerator*>(generator_.get())) {
+    for (const exemplar::MatchStats& m : g->last_stats()) t->match += m;
+    t->selection += g->last_selection_stats();
+  }
   notify("selection", hyps);
   if (frame.views.size() < 2) return hyps;
   t0 = Clock::now();

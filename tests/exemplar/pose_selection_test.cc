@@ -360,6 +360,88 @@ TEST(SelectPoses, SortsSuppressesAndTruncates) {
   EXPECT_THROW(SelectPoses(candidates, t.shape, embed, bad), std::invalid_argument);
 }
 
+TEST(SelectFromLeafMatches, GivesSelectPosesOfTheExpandedMatchesWithTiesAndTruncation) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const TreeBuildOptions& o = t.options;
+  std::mt19937 rng(mvpose::testing::TestSeed());
+  const auto& keys = tree.leaf_pose_keys();
+  // Two views of different poses, each with its matches and exact duplicates
+  // (the same leaf at the same place: equal scores that must keep their order).
+  std::vector<ViewFeatures> views;
+  std::vector<std::vector<LeafMatch>> matches;
+  for (std::size_t k : {keys.size() / 4, 2 * keys.size() / 3}) {
+    cv::Point truth;
+    views.push_back(FrameOf(t, keys[k], &rng, &truth));
+    std::vector<LeafMatch> m = MatchView(tree, views.back(), nullptr, MatchOptions{});
+    ASSERT_GT(m.size(), 30u);
+    m.resize(std::min<std::size_t>(m.size(), 1500));
+    for (int d = 0; d < 10; ++d) m.push_back(m[(d * 37) % m.size()]);
+    m.push_back({*tree.FindLeaf(keys[k]), truth.x, truth.y, 0.f, 0.0});
+    std::shuffle(m.begin(), m.end(), rng);
+    matches.push_back(std::move(m));
+  }
+  const LeafDistanceTransforms dts(tree, o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation,
+                                   o.dt_margin);
+  const SelectionLikelihoods s = TestSelectionLikelihoods(static_cast<int>(tree.level(1).size()));
+  // With the monotone ratios the scores are bounded by the forward term and
+  // computed lazily; without them every match is scored.
+  SelectionLikelihoods monotone = s;
+  monotone.BuildRatios();
+  const auto embed = [&](const PoseCandidate& c) {
+    // A view-dependent placement, as the cascade's ray embedding.
+    sq::UpperBodyPose p = t.space->PoseOf(c.key);
+    p.set_position(p.position() + Eigen::Vector3d(0.001 * c.x, 0.001 * c.y, 0.1 * c.view));
+    return p;
+  };
+  std::vector<ViewLeafMatches> by_view;
+  for (std::size_t v = 0; v < views.size(); ++v) by_view.push_back({&views[v], static_cast<int>(v) + 2, &matches[v]});
+  std::size_t all_poses = 0;
+  for (const auto& m : matches)
+    for (const LeafMatch& l : m) all_poses += tree.nodes()[l.leaf].num_poses;
+  for (const SelectionLikelihoods* lik : {static_cast<const SelectionLikelihoods*>(nullptr), &s,
+                                          static_cast<const SelectionLikelihoods*>(&monotone)}) {
+    std::vector<PoseCandidate> pooled;
+    for (const ViewLeafMatches& v : by_view) {
+      const auto c = ScoreLeafMatches(tree, *v.view, v.view_index, *v.matches, dts, lik, SelectionOptions{});
+      pooled.insert(pooled.end(), c.begin(), c.end());
+    }
+    for (double radius : {0.0, 0.0125, 0.05}) {
+      for (int max_keep : {0, 1, 7, 60}) {
+        SCOPED_TRACE(std::string(lik == &monotone ? "monotone ratios" : lik ? "densities" : "fallback") + ", radius " + std::to_string(radius) +
+                     ", max " + std::to_string(max_keep));
+        SelectionOptions opt;
+        opt.nms_distance = radius;
+        opt.max_candidates = max_keep;
+        const std::vector<PoseCandidate> expected = SelectPoses(pooled, t.shape, embed, opt);
+        SelectionStats stats;
+        const std::vector<PoseCandidate> got = SelectFromLeafMatches(tree, by_view, dts, lik, t.shape, embed, opt, &stats);
+        ASSERT_EQ(got.size(), expected.size());
+        for (std::size_t i = 0; i < got.size(); ++i) {
+          EXPECT_EQ(got[i].key, expected[i].key) << i;
+          EXPECT_EQ(got[i].leaf, expected[i].leaf) << i;
+          EXPECT_EQ(got[i].view, expected[i].view) << i;
+          EXPECT_EQ(got[i].x, expected[i].x) << i;
+          EXPECT_EQ(got[i].y, expected[i].y) << i;
+          EXPECT_EQ(got[i].chamfer_bi, expected[i].chamfer_bi) << i;
+          EXPECT_EQ(got[i].log_posterior, expected[i].log_posterior) << i;
+        }
+        EXPECT_EQ(stats.leaf_matches, static_cast<std::int64_t>(matches[0].size() + matches[1].size()));
+        EXPECT_EQ(stats.poses, static_cast<std::int64_t>(all_poses));
+        if (max_keep == 1 && lik != &s) {
+          // One kept pose needs a handful of full scores and placements, not all.
+          EXPECT_LT(stats.scored, stats.leaf_matches);
+          EXPECT_LT(stats.embedded, stats.poses);
+        }
+      }
+    }
+  }
+  EXPECT_TRUE(SelectFromLeafMatches(tree, {}, dts, &s, t.shape, embed, SelectionOptions{}).empty());
+  SelectionOptions bad;
+  bad.max_candidates = -1;
+  EXPECT_THROW(SelectFromLeafMatches(tree, by_view, dts, &s, t.shape, embed, bad), std::invalid_argument);
+}
+
 TEST(SelectionLikelihoods, DensitySetRoundTrip) {
   const SelectionLikelihoods s = TestSelectionLikelihoods(3);
   DensitySet set;

@@ -117,10 +117,13 @@ class ExemplarHypothesisGenerator : public HypothesisGenerator {
   std::vector<Hypothesis> Generate(const PersonFrame& frame) override;
   // Per view: leaf matches and their statistics of the last call.
   const std::vector<exemplar::MatchStats>& last_stats() const { return stats_; }
+  // Pose selection over all views of the last call.
+  const exemplar::SelectionStats& last_selection_stats() const { return selection_stats_; }
 
  private:
   GeneratorOptions options_;
   std::vector<exemplar::MatchStats> stats_;
+  exemplar::SelectionStats selection_stats_;
 };
 
 // ---- Stage 2: exemplar-based verification across views (mvpose.md §3) ----

@@ -103,6 +103,10 @@ struct RecognitionModel {
 struct StageTimings {
   double preprocess = 0, features = 0, matching_selection = 0, exemplar_verification = 0, rendering = 0,
          optimisation = 0, tracking = 0, adaptation = 0, total = 0;
+  // The tree traversal inside matching_selection, summed over views (its
+  // seconds are part of matching_selection; the rest is pose selection).
+  exemplar::MatchStats match;
+  exemplar::SelectionStats selection;  // pose selection, summed over people and frames
   StageTimings& operator+=(const StageTimings& o);
   std::string ToTable(int frames) const;  // like the reference's Table 6.1
 };

@@ -93,6 +93,8 @@ struct MatchStats {
   std::int64_t poses = 0;  // sum of |Pi_s| over the kept leaf matches
   bool budget_exhausted = false;  // MatchOptions::max_evaluations was reached
   double seconds = 0;
+  // Sums counts and seconds (budget_exhausted: any); a run's total over views and frames.
+  MatchStats& operator+=(const MatchStats& o);
   std::string ToString() const;
 };
 

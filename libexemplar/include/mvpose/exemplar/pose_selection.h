@@ -12,6 +12,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include <Eigen/Core>
@@ -99,12 +100,33 @@ double LogPosePosterior(double log_target, double log_nontarget, double leaf_pos
 // The same from the log ratio r = log p(O|s+) - log p(O|s-).
 double LogPosePosteriorFromRatio(double log_ratio, double leaf_poses, double all_poses);
 
-// Single-pass NMS on items already sorted by decreasing score: an item is
-// dropped if a kept item's mean location distance (Q10) is below `radius`.
-// `locations[i]` holds the 8 locations of item i. Returns the kept indices
-// (at most max_keep; 0 = no limit).
-std::vector<int> SuppressByPoseDistance(const std::vector<std::array<Eigen::Vector3d, sq::kNumLocations>>& locations,
-                                        double radius, int max_keep);
+using PoseLocations = std::array<Eigen::Vector3d, sq::kNumLocations>;
+
+// Incremental single-pass NMS: items are offered in decreasing score; an
+// item is kept unless a kept item's mean location distance (Q10) is below
+// `radius` (0 = keep everything). Kept items are hashed by the cell of one
+// location, so an offer looks at 27 cells, not at every kept item.
+class PoseSuppressor {
+ public:
+  explicit PoseSuppressor(double radius);
+  // Keeps the item (and returns true) unless a kept one is within radius.
+  bool Offer(const PoseLocations& locations);
+  int kept() const { return static_cast<int>(kept_.size()); }
+
+ private:
+  struct CellHash {
+    std::size_t operator()(const std::array<std::int64_t, 3>& k) const;
+  };
+  std::array<std::int64_t, 3> CellOf(const Eigen::Vector3d& p) const;
+  double radius_, cell_;
+  std::vector<PoseLocations> kept_;
+  std::unordered_map<std::array<std::int64_t, 3>, std::vector<int>, CellHash> grid_;
+};
+
+// Single-pass NMS on items already sorted by decreasing score (with
+// PoseSuppressor). `locations[i]` holds the 8 locations of item i. Returns
+// the kept indices (at most max_keep; 0 = no limit).
+std::vector<int> SuppressByPoseDistance(const std::vector<PoseLocations>& locations, double radius, int max_keep);
 
 // Pools the candidates of all views, ranks them by (E8), suppresses by d_x
 // in a world-aligned, root-centred frame and truncates. `embed` maps a
@@ -113,5 +135,34 @@ std::vector<int> SuppressByPoseDistance(const std::vector<std::array<Eigen::Vect
 std::vector<PoseCandidate> SelectPoses(std::vector<PoseCandidate> candidates, const sq::BodyShape& shape,
                                        const std::function<sq::UpperBodyPose(const PoseCandidate&)>& embed,
                                        const SelectionOptions& options);
+
+// One view's leaf matches (MatchView) for SelectFromLeafMatches.
+struct ViewLeafMatches {
+  const ViewFeatures* view = nullptr;
+  int view_index = 0;
+  const std::vector<LeafMatch>* matches = nullptr;
+};
+
+struct SelectionStats {
+  std::int64_t leaf_matches = 0;  // offered, over all views
+  std::int64_t scored = 0;        // of them, with the bi-directional score (E3) computed
+  std::int64_t embedded = 0;      // pose candidates placed and offered to the NMS
+  std::int64_t poses = 0;         // pose candidates of all leaf matches (what SelectPoses would sort)
+  SelectionStats& operator+=(const SelectionStats& o);
+};
+
+// The same result as SelectPoses on the pooled ScoreLeafMatches of every
+// view (same candidates, same order, ties included), without expanding
+// every matched leaf into its poses: leaf matches are ranked in a heap,
+// first by an upper bound of (E8) from the forward chamfer term alone (the
+// reverse term is >= 0 and the log ratio does not increase), and get the
+// full score (E3) only when the bound reaches the top; poses are placed
+// and suppressed in rank order until K_PosSel are kept. The cost then
+// follows K_PosSel, not the number of leaf matches.
+std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const std::vector<ViewLeafMatches>& views,
+                                                 const LeafDistanceTransforms& leaf_dts,
+                                                 const SelectionLikelihoods* likelihoods, const sq::BodyShape& shape,
+                                                 const std::function<sq::UpperBodyPose(const PoseCandidate&)>& embed,
+                                                 const SelectionOptions& options, SelectionStats* stats = nullptr);
 
 }  // namespace mvpose::exemplar
