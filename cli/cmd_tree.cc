@@ -52,8 +52,8 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
     std::string shape;
     int threads = 0;
     bool no_train = false;
-    int train_scenes = 3;
-    int train_frames = 24;
+    int train_scenes = TreeTrainingOptions{}.scenes;
+    int train_frames = TreeTrainingOptions{}.frames_per_scene;
     std::string shared;
   };
   auto b = std::make_shared<BuildArgs>();
@@ -85,15 +85,27 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
     std::string file;
     std::vector<std::string> data;
     std::string shape;
+    std::string shared;
+    int train_scenes = TreeTrainingOptions{}.scenes;
+    int train_frames = TreeTrainingOptions{}.frames_per_scene;
+    int threads = 0;
     bool true_masks = false;
     int render_targets = TreeTrainingOptions{}.render_target_per_frame;
     bool render_optimised = TreeTrainingOptions{}.render_optimised;
   };
   auto t = std::make_shared<TrainArgs>();
   CLI::App* train = cmd->add_subcommand(
-      "train", "Re-learn a tree's likelihoods from given scenes with ground truth (never the scene you test on)");
+      "train",
+      "Re-learn a tree's likelihoods, from given scenes with ground truth (never the scene you test on) or, without\n"
+      "--data, from the synthetic training scenes `tree build` uses (fixed seeds)");
   train->add_option("file", t->file, "Tree file")->required()->check(CLI::ExistingFile);
-  train->add_option("--data", t->data, "Dataset folders with groundtruth.jsonl")->required()->check(CLI::ExistingDirectory);
+  train->add_option("--data", t->data, "Dataset folders with groundtruth.jsonl (default: synthetic training scenes)")
+      ->check(CLI::ExistingDirectory);
+  train->add_option("--train-scenes", t->train_scenes, "Without --data: synthetic training scenes")->capture_default_str();
+  train->add_option("--train-frames", t->train_frames, "Without --data: frames per training scene")->capture_default_str();
+  train->add_option("--shared", t->shared,
+                    "Without --data: folder with data/mocap/*.bvh for training motions (default: $MVPOSE_SHARED_DIR)");
+  train->add_option("--threads", t->threads, "Worker threads (0 = all cores)")->capture_default_str();
   train->add_option("--shape", t->shape, "Body shape the tree was built for (default: generic)")->check(CLI::ExistingFile);
   train->add_flag("--true-masks", t->true_masks, "Use the datasets' foreground masks instead of background subtraction");
   train->add_option("--render-targets", t->render_targets,
@@ -227,6 +239,10 @@ CLI::App* AddTreeCommand(CLI::App& app, Runner* run) {
       RecognitionModel model = RecognitionModel::Load(t->file, shape);
       TreeTrainingOptions to;
       for (const auto& d : t->data) to.datasets.emplace_back(d);
+      to.scenes = t->train_scenes;
+      to.frames_per_scene = t->train_frames;
+      to.shared_dir = t->shared.empty() ? DefaultSharedDir() : std::filesystem::path(t->shared);
+      to.threads = t->threads;
       to.use_true_masks = t->true_masks;
       to.render_target_per_frame = t->render_targets;
       to.render_optimised = t->render_optimised;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <unordered_map>
 
@@ -110,6 +111,13 @@ double LeafPoseLogPosterior(const ExemplarTree& tree, std::uint32_t leaf_index, 
                                    static_cast<double>(tree.num_poses()));
 }
 
+double LeafPoseLogPosteriorBound(const ExemplarTree& tree, std::uint32_t leaf, double forward,
+                                 const SelectionLikelihoods* likelihoods) {
+  if (likelihoods && likelihoods->ratio_pooled.empty()) return std::numeric_limits<double>::infinity();
+  const double b = LeafPoseLogPosterior(tree, leaf, forward, likelihoods);
+  return b + 1e-9 * (1.0 + std::abs(b));
+}
+
 double LogPosePosteriorFromRatio(double log_ratio, double leaf_poses, double all_poses) {
   // p+ / (p+ n + p- m) = 1 / (n + m exp(-r)).
   const double rest = std::max(all_poses - leaf_poses, 0.0);
@@ -172,6 +180,7 @@ std::array<std::int64_t, 3> PoseSuppressor::CellOf(const Eigen::Vector3d& p) con
 
 bool PoseSuppressor::Offer(const PoseLocations& locations) {
   constexpr int kProbe = static_cast<int>(sq::Location::kLeftWrist);
+  constexpr int kOther = static_cast<int>(sq::Location::kRightWrist);
   const auto c = CellOf(locations[kProbe]);
   if (radius_ > 0) {
     const double limit = radius_ * sq::kNumLocations;  // sum of distances < limit
@@ -181,6 +190,10 @@ bool PoseSuppressor::Offer(const PoseLocations& locations) {
           const auto it = grid_.find({c[0] + dx, c[1] + dy, c[2] + dz});
           if (it == grid_.end()) continue;
           for (int k : it->second) {
+            // The sum of non-negative terms is >= each of them (in floating
+            // point too): one far right wrist (the cells hash the left one)
+            // rules a kept item out before the whole sum.
+            if ((locations[kOther] - kept_[k][kOther]).norm() >= limit) continue;
             double sum = 0;
             for (int l = 0; l < sq::kNumLocations && sum < limit; ++l) sum += (locations[l] - kept_[k][l]).norm();
             if (sum < limit) return false;
@@ -283,8 +296,6 @@ std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const
     }
   }
   st.leaf_matches = static_cast<std::int64_t>(pooled.size());
-  // The bound needs a non-increasing log ratio (the fallback score is one).
-  const bool bounded = !likelihoods || !likelihoods->ratio_pooled.empty();
   const auto exact_score = [&](const Source& s, float* bi) {
     const LeafMatch& m = *s.match;
     const TreeNode& leaf = tree.nodes()[m.leaf];
@@ -301,12 +312,9 @@ std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const
     r.view = s.view->view_index;
     r.leaf = s.match->leaf;
     r.order = static_cast<std::uint32_t>(i);
-    if (bounded) {
-      const float forward = ChamferUni(tree.points(tree.nodes()[r.leaf]), 1, s.match->x, s.match->y, s.view->view->dt);
-      const double b = LeafPoseLogPosterior(tree, r.leaf, forward, likelihoods);
-      // Rounding must not put the bound below the exact score.
-      r.score = b + 1e-9 * (1.0 + std::abs(b));
-    } else {
+    const float forward = ChamferUni(tree.points(tree.nodes()[r.leaf]), 1, s.match->x, s.match->y, s.view->view->dt);
+    r.score = LeafPoseLogPosteriorBound(tree, r.leaf, forward, likelihoods);
+    if (!std::isfinite(r.score)) {  // no bound: the full score
       r.score = exact_score(s, &r.chamfer_bi);
       r.exact = true;
       scored.fetch_add(1, std::memory_order_relaxed);

@@ -222,17 +222,39 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
       const exemplar::TreeNode& leaf = frame.tree->nodes()[*leaf_j];
       const auto pts = frame.tree->points(leaf);
       const exemplar::OrientedDistanceTransform& leaf_dt = frame.leaf_dts->Get(*leaf_j);
+      // The best pixel of the segment by (E8) of d_bi, the first one along
+      // it on ties. Pixels are scored in the order of an upper bound from
+      // the forward term alone (LeafPoseLogPosteriorBound) and the full
+      // d_bi stops once no bound can reach the best: the same pixel as
+      // scoring them all, at a fraction of the cost.
+      struct Pixel {
+        cv::Point q;
+        double bound;
+        int along;
+      };
+      std::vector<Pixel> pixels;
       Bresenham(cv::Point(static_cast<int>(std::lround(a.x())), static_cast<int>(std::lround(a.y()))),
                 cv::Point(static_cast<int>(std::lround(b.x())), static_cast<int>(std::lround(b.y()))),
                 [&](int x, int y) {
                   if (!vj.features.LocationAllowed(x, y)) return;
-                  const float o = exemplar::ChamferBi(pts, leaf_dt, x, y, vj.features.edges, vj.features.dt,
-                                                      options_.crop_pixels)
-                                      .total();
-                  const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, *leaf_j, o,
-                                                                   frame.selection_likelihoods);
-                  if (lp > best) best = lp, best_q = cv::Point(x, y);
+                  const float forward = exemplar::ChamferUni(pts, 1, x, y, vj.features.dt);
+                  pixels.push_back({cv::Point(x, y),
+                                    exemplar::LeafPoseLogPosteriorBound(*frame.tree, *leaf_j, forward,
+                                                                        frame.selection_likelihoods),
+                                    static_cast<int>(pixels.size())});
                 });
+      std::sort(pixels.begin(), pixels.end(), [](const Pixel& p, const Pixel& q) {
+        return p.bound > q.bound || (p.bound == q.bound && p.along < q.along);
+      });
+      int best_along = 0;
+      for (const Pixel& p : pixels) {
+        if (p.bound < best) break;
+        const float o = exemplar::ChamferBi(pts, leaf_dt, p.q.x, p.q.y, vj.features.edges, vj.features.dt,
+                                            options_.crop_pixels)
+                            .total();
+        const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, *leaf_j, o, frame.selection_likelihoods);
+        if (lp > best || (lp == best && p.along < best_along)) best = lp, best_q = p.q, best_along = p.along;
+      }
       if (!std::isfinite(best)) return;
       log_m1 += best;  // (M1)
       origins.push_back(vj.camera->center());

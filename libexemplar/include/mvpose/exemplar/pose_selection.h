@@ -95,6 +95,14 @@ std::vector<PoseCandidate> ScoreLeafMatches(const ExemplarTree& tree, const View
 double LeafPoseLogPosterior(const ExemplarTree& tree, std::uint32_t leaf, double chamfer_bi,
                             const SelectionLikelihoods* likelihoods);
 
+// An upper bound of LeafPoseLogPosterior from the forward term of d_bi
+// alone (d_bi = forward + reverse with reverse >= 0, and the score does not
+// increase with d_bi), a little above it so that rounding cannot put it
+// below; +infinity for likelihoods without their monotone ratios
+// (SelectionLikelihoods::BuildRatios), where no bound holds.
+double LeafPoseLogPosteriorBound(const ExemplarTree& tree, std::uint32_t leaf, double forward,
+                                 const SelectionLikelihoods* likelihoods);
+
 // (E8) in logs: log p(O|s+) - log(p(O|s+) |Pi_s| + p(O|s-) (|Pi| - |Pi_s|)).
 double LogPosePosterior(double log_target, double log_nontarget, double leaf_poses, double all_poses);
 // The same from the log ratio r = log p(O|s+) - log p(O|s-).
