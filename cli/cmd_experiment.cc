@@ -1,6 +1,8 @@
 // `mvpose experiment tracking`: the Table 4.1-style comparison of
 // detections only, detections + predictions and the PAPF on held-out scenes;
-// `mvpose experiment adaptation`: the three-step procedure (Tables 5.4-5.6).
+// `mvpose experiment adaptation`: the three-step procedure (Tables 5.4-5.6);
+// `mvpose experiment optimisation`: local optimisation from perturbed ground
+// truth (Fig. 3.14).
 #include <iostream>
 #include <memory>
 #include <string>
@@ -11,6 +13,7 @@
 #include "commands.h"
 #include "mvpose/adaptation_experiment.h"
 #include "mvpose/experiment.h"
+#include "mvpose/optimisation_experiment.h"
 #include "mvpose/exemplar/tree_file.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/body.h"
@@ -149,6 +152,27 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
                          "On-line adaptation: frames between checks")
       ->capture_default_str();
 
+  struct OptimiseArgs {
+    CommonArgs common;
+    OptimisationExperimentOptions options;
+  };
+  auto o = std::make_shared<OptimiseArgs>();
+  o->common.held_out = o->options.held_out;
+  CLI::App* optimisation = cmd->add_subcommand(
+      "optimisation",
+      "Local optimisation from perturbed ground truth on held-out scenes, like the reference's Fig. 3.14\n"
+      "(docs/local-optimisation.md §3): every --step-th frame's true upper-body pose is perturbed --trials\n"
+      "times per noise level (level k: N(0, (k cm)^2) per root coordinate, N(0, (2k deg)^2) per angle) and\n"
+      "optimised against the scene's edges with the generic model (optimise.* of the configuration); prints\n"
+      "and writes OUT/table.md (error before and after per level and per input-error bin), OUT/trials.csv and\n"
+      "OUT/optimisation.png (mean error after against before). --tree gives the exemplar scale of the\n"
+      "pre-processing; no matching is run.");
+  AddCommonOptions(optimisation, &o->common);
+  optimisation->add_option("--levels", o->options.levels, "Noise levels k")->capture_default_str();
+  optimisation->add_option("--trials", o->options.trials, "Perturbations per frame and level")->capture_default_str();
+  optimisation->add_option("--step", o->options.frame_step, "Every N-th frame")->capture_default_str();
+  optimisation->add_option("--seed", o->options.seed, "Seed of the perturbations")->capture_default_str();
+
   auto load_model = [](const CommonArgs& c) {
     const sq::BodyShape shape = c.shape.empty() ? sq::BodyShape::Generic() : sq::ReadBodyShape(c.shape);
     RecognitionModel model = RecognitionModel::Load(c.tree, shape, /*allow_other_shape=*/!c.shape.empty());
@@ -163,7 +187,23 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
     return threads;
   };
 
-  *run = [a, b, tracking, adaptation, load_model, thread_limit]() {
+  *run = [a, b, o, tracking, adaptation, optimisation, load_model, thread_limit]() {
+    if (optimisation->parsed()) {
+      const auto threads = thread_limit(o->common.threads);
+      OptimisationExperimentOptions options = o->options;
+      options.out_dir = o->common.out;
+      options.held_out = HeldOut(o->common);
+      options.config = LoadPipelineConfig(o->common.config, o->common.set);
+      options.use_true_masks = o->common.true_masks;
+      std::string why;
+      if (!options.IsValid(&why)) throw std::invalid_argument("experiment optimisation: " + why);
+      const RecognitionModel model = load_model(o->common);
+      const OptimisationExperimentReport report =
+          RunOptimisationExperiment(model, options, [](const std::string& line) { Progress(line); });
+      std::cout << report.ToMarkdown();
+      std::cout << "written: " << (options.out_dir / "table.md").string() << ", trials.csv and optimisation.png\n";
+      return 0;
+    }
     if (adaptation->parsed()) {
       const auto threads = thread_limit(b->common.threads);
       AdaptationExperimentOptions options = b->options;
@@ -173,7 +213,7 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
       options.selections.clear();
       for (const std::string& m : b->selections) options.selections.push_back(adapt::ParseFrameSelectionMethod(m));
       options.optimizers.clear();
-      for (const std::string& o : b->optimizers) options.optimizers.push_back(adapt::ParseShapeOptimizer(o));
+      for (const std::string& name : b->optimizers) options.optimizers.push_back(adapt::ParseShapeOptimizer(name));
       options.recover = !b->no_recover;
       options.recover_true_shape = !b->no_true_shape;
       options.config = LoadPipelineConfig(b->common.config, b->common.set);

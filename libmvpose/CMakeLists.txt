@@ -25,6 +25,7 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/texture_cue.cc
   src/experiment.cc
   src/adaptation_experiment.cc
+  src/optimisation_experiment.cc
   src/synth/subject.cc
   src/synth/textures.cc
   src/synth/environment.cc

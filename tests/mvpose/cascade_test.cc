@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <fstream>
 #include <random>
@@ -19,6 +20,7 @@
 #include "mvpose/exemplar/exemplar_renderer.h"
 #include "mvpose/exemplar/tree_builder.h"
 #include "mvpose/experiment.h"
+#include "mvpose/optimisation_experiment.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
@@ -347,6 +349,60 @@ TEST(TrackingExperiment, ComparesTheTrackersOnAGivenSceneAndPoolsTheErrors) {
   TrackingExperimentOptions bad = options;
   bad.out_dir.clear();
   EXPECT_THROW(RunTrackingExperiment(*fx.model, bad), std::invalid_argument);
+}
+
+TEST(OptimisationExperiment, PerturbedTruthMovesBackAndEveryTrialIsWritten) {
+  const Fixture& fx = Clean();
+  testing::TempDir out;
+  OptimisationExperimentOptions options;
+  options.out_dir = out.path() / "experiment";
+  options.held_out.datasets = {fx.dataset->dir()};
+  options.config = FastConfig();
+  options.use_true_masks = true;
+  options.frame_step = 2;
+  options.levels = {0, 2, 5};
+  options.trials = 3;
+  const OptimisationExperimentReport report = RunOptimisationExperiment(*fx.model, options);
+  ASSERT_EQ(report.frames, 2);
+  ASSERT_EQ(report.trials.size(), 2u * (1 + 3 + 3));
+  // The reference's claim (Fig. 3.14): the mean error drops at every noise
+  // level; at the largest (5 cm per root coordinate, 10 degrees per angle)
+  // by at least a fifth. The true pose itself stays within 2 cm.
+  std::map<double, std::pair<double, double>> sums;
+  std::map<double, int> counts;
+  for (const OptimisationTrial& t : report.trials) {
+    EXPECT_TRUE(t.frame == 0 || t.frame == 2) << t.frame;
+    if (t.level == 0) {
+      EXPECT_LT(t.before_cm, 0.5) << "the subject is the generic model: the truth fits";
+      EXPECT_LT(t.after_cm, 2.0);
+    }
+    sums[t.level].first += t.before_cm;
+    sums[t.level].second += t.after_cm;
+    ++counts[t.level];
+  }
+  ASSERT_EQ(counts[5], 6);
+  for (double level : {2.0, 5.0}) {
+    SCOPED_TRACE(level);
+    EXPECT_LT(sums[level].second, sums[level].first);
+  }
+  EXPECT_GT(sums[5].first / 6, 5.0);
+  EXPECT_LT(sums[5].second, 0.8 * sums[5].first);
+  std::ifstream csv(options.out_dir / "trials.csv");
+  int lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  EXPECT_EQ(lines, 1 + static_cast<int>(report.trials.size()));
+  EXPECT_FALSE(cv::imread((options.out_dir / "optimisation.png").string()).empty());
+  std::ifstream table(options.out_dir / "table.md");
+  std::stringstream text;
+  text << table.rdbuf();
+  EXPECT_NE(text.str().find("| 5.0 | 6 |"), std::string::npos) << text.str();
+
+  OptimisationExperimentOptions bad = options;
+  bad.levels.clear();
+  EXPECT_THROW(RunOptimisationExperiment(*fx.model, bad), std::invalid_argument);
+  bad = options;
+  bad.config.optimise = false;
+  EXPECT_THROW(RunOptimisationExperiment(*fx.model, bad), std::invalid_argument);
 }
 
 TEST(TrackingExperiment, ReusesAGeneratedSceneOnlyForTheSameSeedAndFrames) {
