@@ -2,7 +2,8 @@
 // detections only, detections + predictions and the PAPF on held-out scenes;
 // `mvpose experiment adaptation`: the three-step procedure (Tables 5.4-5.6);
 // `mvpose experiment optimisation`: local optimisation from perturbed ground
-// truth (Fig. 3.14).
+// truth (Fig. 3.14); `mvpose experiment selection`: frame selection from
+// noisy ground truth (Table 5.4).
 #include <iostream>
 #include <memory>
 #include <string>
@@ -14,6 +15,7 @@
 #include "mvpose/adaptation_experiment.h"
 #include "mvpose/experiment.h"
 #include "mvpose/optimisation_experiment.h"
+#include "mvpose/selection_experiment.h"
 #include "mvpose/exemplar/tree_file.h"
 #include "mvpose/pipeline.h"
 #include "mvpose/sq/body.h"
@@ -36,10 +38,12 @@ struct CommonArgs {
   int threads = 0;
 };
 
-void AddCommonOptions(CLI::App* cmd, CommonArgs* a) {
-  cmd->add_option("--tree", a->tree, "Exemplar tree with its likelihoods (`mvpose tree build`)")
-      ->required()
-      ->check(CLI::ExistingFile);
+// `recognition`: the options of experiments that recognise (tree, configuration, texture).
+void AddCommonOptions(CLI::App* cmd, CommonArgs* a, bool recognition = true) {
+  if (recognition)
+    cmd->add_option("--tree", a->tree, "Exemplar tree with its likelihoods (`mvpose tree build`)")
+        ->required()
+        ->check(CLI::ExistingFile);
   cmd->add_option("--out", a->out, "Output folder")->required();
   cmd->add_option("--data", a->data, "Held-out datasets with ground truth instead of generated scenes")
       ->check(CLI::ExistingDirectory);
@@ -52,11 +56,13 @@ void AddCommonOptions(CLI::App* cmd, CommonArgs* a) {
   cmd->add_option("--cameras", a->held_out.cameras, "Camera rig of generated scenes ('reference' or 'ring:N')")
       ->capture_default_str();
   cmd->add_option("--shared", a->shared, "Folder with data/mocap/*.bvh (default: $MVPOSE_SHARED_DIR)");
-  cmd->add_flag("--no-texture", a->no_texture, "Shape cue only (as `mvpose run --no-texture`)");
   cmd->add_flag("--true-masks", a->true_masks,
                 "Use the datasets' true foreground masks instead of background subtraction (diagnostics)");
-  cmd->add_option("--config", a->config, "Configuration JSON ({\"key\": value, ...})")->check(CLI::ExistingFile);
-  cmd->add_option("--set", a->set, "Override one configuration value, key=value (repeatable)");
+  if (recognition) {
+    cmd->add_flag("--no-texture", a->no_texture, "Shape cue only (as `mvpose run --no-texture`)");
+    cmd->add_option("--config", a->config, "Configuration JSON ({\"key\": value, ...})")->check(CLI::ExistingFile);
+    cmd->add_option("--set", a->set, "Override one configuration value, key=value (repeatable)");
+  }
   cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
 }
 
@@ -173,6 +179,32 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
   optimisation->add_option("--step", o->options.frame_step, "Every N-th frame")->capture_default_str();
   optimisation->add_option("--seed", o->options.seed, "Seed of the perturbations")->capture_default_str();
 
+  struct SelectArgs {
+    CommonArgs common;
+    SelectionExperimentOptions options;
+    std::vector<std::string> selections = {"ours", "likelihood", "random", "none"};
+  };
+  auto sel = std::make_shared<SelectArgs>();
+  sel->common.held_out = sel->options.held_out;
+  CLI::App* selection = cmd->add_subcommand(
+      "selection",
+      "Frame selection from noisy ground truth on held-out scenes, like the reference's Table 5.4\n"
+      "(docs/adaptation.md §7): per trial every frame's true full-body pose gets Gaussian noise, each method\n"
+      "selects F frames from the noisy poses and the images (the generic model as the initial shape), and the\n"
+      "mean pose vertex error of the chosen frames (generic model in the noisy pose against the subject's\n"
+      "true shape in the true pose) is recorded; prints and writes OUT/table.md and OUT/trials.csv. No tree.");
+  AddCommonOptions(selection, &sel->common, /*recognition=*/false);
+  selection->add_option("--trials", sel->options.trials, "Trials (fresh noise each)")->capture_default_str();
+  selection->add_option("--adapt-frames", sel->options.adapt_frames, "F, the frames to select")->capture_default_str();
+  selection->add_option("--selections", sel->selections, "Selection methods (ours, likelihood, random, none)")
+      ->capture_default_str();
+  selection->add_option("--position-sigma", sel->options.position_sigma_m, "Noise of each root coordinate (m)")
+      ->capture_default_str();
+  selection->add_option("--angle-sigma", sel->options.angle_sigma_deg, "Noise of each joint angle (degrees)")
+      ->capture_default_str();
+  selection->add_option("--step", sel->options.frame_step, "Candidate frames: every N-th frame")->capture_default_str();
+  selection->add_option("--seed", sel->options.seed, "Seed of the noise and the selection")->capture_default_str();
+
   auto load_model = [](const CommonArgs& c) {
     const sq::BodyShape shape = c.shape.empty() ? sq::BodyShape::Generic() : sq::ReadBodyShape(c.shape);
     RecognitionModel model = RecognitionModel::Load(c.tree, shape, /*allow_other_shape=*/!c.shape.empty());
@@ -187,7 +219,23 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
     return threads;
   };
 
-  *run = [a, b, o, tracking, adaptation, optimisation, load_model, thread_limit]() {
+  *run = [a, b, o, sel, tracking, adaptation, optimisation, selection, load_model, thread_limit]() {
+    if (selection->parsed()) {
+      const auto threads = thread_limit(sel->common.threads);
+      SelectionExperimentOptions options = sel->options;
+      options.out_dir = sel->common.out;
+      options.held_out = HeldOut(sel->common);
+      options.use_true_masks = sel->common.true_masks;
+      options.methods.clear();
+      for (const std::string& m : sel->selections) options.methods.push_back(adapt::ParseFrameSelectionMethod(m));
+      std::string why;
+      if (!options.IsValid(&why)) throw std::invalid_argument("experiment selection: " + why);
+      const SelectionExperimentReport report =
+          RunSelectionExperiment(options, [](const std::string& line) { Progress(line); });
+      std::cout << report.ToMarkdown();
+      std::cout << "written: " << (options.out_dir / "table.md").string() << " and trials.csv\n";
+      return 0;
+    }
     if (optimisation->parsed()) {
       const auto threads = thread_limit(o->common.threads);
       OptimisationExperimentOptions options = o->options;

@@ -26,6 +26,7 @@ set(MVPOSE_CANDIDATE_SOURCES
   src/experiment.cc
   src/adaptation_experiment.cc
   src/optimisation_experiment.cc
+  src/selection_experiment.cc
   src/synth/subject.cc
   src/synth/textures.cc
   src/synth/environment.cc

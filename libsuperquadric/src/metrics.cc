@@ -29,14 +29,14 @@ double PoseDistance(const BodyShape& shape, const FullBodyPose& a, const FullBod
   return PoseDistance(PoseBody(shape, a), PoseBody(shape, b));
 }
 
-double ModelVertexError(const BodyShape& a, const BodyShape& b, int num_u, int num_v) {
+double PosedVertexError(const BodyShape& a, const UpperBodyPose& pose_a, const BodyShape& b,
+                        const UpperBodyPose& pose_b, int num_u, int num_v) {
   std::string why;
-  if (!a.IsValid(&why)) throw std::invalid_argument("ModelVertexError: invalid shape a: " + why);
-  if (!b.IsValid(&why)) throw std::invalid_argument("ModelVertexError: invalid shape b: " + why);
+  if (!a.IsValid(&why)) throw std::invalid_argument("PosedVertexError: invalid shape a: " + why);
+  if (!b.IsValid(&why)) throw std::invalid_argument("PosedVertexError: invalid shape b: " + why);
   const SurfaceSampling grid = SampleLinearGrid(num_u, num_v);  // validates the grid size
-  const UpperBodyPose canonical = UpperBodyPose::Canonical();
-  const PosedBody posed_a = PoseBody(a, canonical);
-  const PosedBody posed_b = PoseBody(b, canonical);
+  const PosedBody posed_a = PoseBody(a, pose_a);
+  const PosedBody posed_b = PoseBody(b, pose_b);
   double sum = 0.0;
   for (int p = 0; p < kNumUpperBodyParts; ++p) {
     const Part part = static_cast<Part>(p);
@@ -51,6 +51,11 @@ double ModelVertexError(const BodyShape& a, const BodyShape& b, int num_u, int n
     }
   }
   return sum / (static_cast<double>(kNumUpperBodyParts) * grid.NumVertices());
+}
+
+double ModelVertexError(const BodyShape& a, const BodyShape& b, int num_u, int num_v) {
+  const UpperBodyPose canonical = UpperBodyPose::Canonical();
+  return PosedVertexError(a, canonical, b, canonical, num_u, num_v);
 }
 
 }  // namespace mvpose::sq

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -16,6 +18,7 @@
 #include "mvpose/adapt/anthropometry.h"
 #include "mvpose/adapt/contour_objective.h"
 #include "mvpose/overlay.h"
+#include "mvpose/selection_experiment.h"
 #include "mvpose/sq/kinematics.h"
 #include "mvpose/sq/metrics.h"
 #include "mvpose/synth.h"
@@ -375,6 +378,56 @@ TEST_F(AdaptationTest, OverlaysShowTheModelBeforeAndAfterOnEverySelectedFrame) {
   OverlayLayer bad;
   bad.people.push_back(gt[0].people[0]);
   EXPECT_THROW(RenderOverlayLayers(ds, 0, {bad}), std::invalid_argument);
+}
+
+TEST_F(AdaptationTest, SelectionExperimentScoresTheChosenFramesByTheirPoseVertexError) {
+  const Dataset& ds = *dataset_;
+  const std::vector<FrameRecord> gt = ds.LoadGroundTruth();
+  const std::optional<sq::BodyShape> subject = SubjectShapeOfPerson(ds, 0);
+  ASSERT_TRUE(subject.has_value());
+  const sq::BodyShape generic = sq::BodyShape::Generic();
+  // Without noise the error of a frame is the generic model's misfit in the
+  // true pose, computed here independently.
+  std::map<int, double> misfit_cm;
+  for (const FrameRecord& r : gt)
+    misfit_cm[r.frame] = 100 * sq::PosedVertexError(generic, r.people.at(0).full_pose.UpperBody(), *subject,
+                                                    r.people.at(0).full_pose.UpperBody());
+  SelectionExperimentOptions options;
+  options.out_dir = *root_ / "selection";
+  options.held_out.datasets = {ds.dir()};
+  options.trials = 2;
+  options.adapt_frames = 3;
+  options.position_sigma_m = 0;
+  options.angle_sigma_deg = 0;
+  const SelectionExperimentReport clean = RunSelectionExperiment(options);
+  ASSERT_EQ(clean.candidate_frames, static_cast<int>(gt.size()));
+  ASSERT_EQ(clean.trials.size(), 2u * options.methods.size());
+  for (const SelectionTrial& t : clean.trials) {
+    SCOPED_TRACE(std::string(adapt::Name(t.method)) + " trial " + std::to_string(t.trial));
+    const std::size_t expected = t.method == adapt::FrameSelectionMethod::kNone ? gt.size() : 3u;
+    ASSERT_EQ(t.frames.size(), expected);
+    double sum = 0, all = 0;
+    for (int f : t.frames) sum += misfit_cm.at(f);
+    for (const auto& [f, e] : misfit_cm) all += e;
+    EXPECT_NEAR(t.error_cm, sum / t.frames.size(), 1e-9);
+    EXPECT_NEAR(t.all_frames_cm, all / misfit_cm.size(), 1e-9);
+    EXPECT_GT(t.error_cm, 0.5) << "the subject is not the generic model";
+    EXPECT_TRUE(std::is_sorted(t.frames.begin(), t.frames.end()));
+    EXPECT_EQ(std::adjacent_find(t.frames.begin(), t.frames.end()), t.frames.end()) << "distinct frames";
+  }
+  // Noise raises every frame's error; the files hold every trial.
+  options.position_sigma_m = 0.05;
+  options.angle_sigma_deg = 10;
+  options.methods = {adapt::FrameSelectionMethod::kNone};
+  const SelectionExperimentReport noisy = RunSelectionExperiment(options);
+  ASSERT_EQ(noisy.trials.size(), 2u);
+  EXPECT_GT(noisy.trials[0].error_cm, clean.trials[0].all_frames_cm);
+  std::ifstream csv(options.out_dir / "trials.csv");
+  int lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  EXPECT_EQ(lines, 3);
+  options.trials = 0;
+  EXPECT_THROW(RunSelectionExperiment(options), std::invalid_argument);
 }
 
 TEST(BodyDimensions, TableHoldsEveryDimensionOfEveryShapeInCm) {

@@ -150,6 +150,22 @@ TEST(ModelVertexError, ZeroForTheSameShapeAndSymmetric) {
   }
 }
 
+TEST(PosedVertexError, ATranslationMovesEveryVertexByItsLengthAndCanonicalIsTheModelError) {
+  std::mt19937 rng(TestSeed());
+  const BodyShape a = RandomShape(rng);
+  const BodyShape b = RandomShape(rng);
+  const UpperBodyPose canonical = UpperBodyPose::Canonical();
+  EXPECT_EQ(PosedVertexError(a, canonical, b, canonical), ModelVertexError(a, b));
+  const UpperBodyPose moved = UpperBodyPose::Canonical(Eigen::Vector3d(0.03, -0.04, 0.0));
+  EXPECT_NEAR(PosedVertexError(a, canonical, a, moved), 0.05, 1e-12);
+  UpperBodyPose bent = canonical;
+  bent[pose_index::kLeftElbow] += 0.5;
+  const double e = PosedVertexError(a, canonical, a, bent);
+  EXPECT_GT(e, 0.0);
+  EXPECT_NEAR(e, PosedVertexError(a, bent, a, canonical), 1e-15);
+  EXPECT_EQ(ModelVertexError(a, a), 0.0);  // the shape error alone sees no pose
+}
+
 // Mean distance of the grid vertices of the canonical upper body from the
 // root, computed here from the kinematics and the surface directly.
 double MeanVertexNorm(const BodyShape& shape, int num_u, int num_v) {

@@ -32,4 +32,11 @@ inline constexpr int kModelVertexGridV = 36;
 double ModelVertexError(const BodyShape& a, const BodyShape& b, int num_u = kModelVertexGridU,
                         int num_v = kModelVertexGridV);
 
+// The pose vertex error (method/results.md, Table 5.4): the same mean over
+// the 9 upper-body parts' vertices with each shape in its own pose, i.e.
+// shape and pose errors together. ModelVertexError is this with both in
+// UpperBodyPose::Canonical(). Throws as ModelVertexError.
+double PosedVertexError(const BodyShape& a, const UpperBodyPose& pose_a, const BodyShape& b,
+                        const UpperBodyPose& pose_b, int num_u = kModelVertexGridU, int num_v = kModelVertexGridV);
+
 }  // namespace mvpose::sq
