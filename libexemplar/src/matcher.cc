@@ -10,6 +10,7 @@
 
 #include <opencv2/imgproc.hpp>
 #include <tbb/combinable.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include "mvpose/exemplar/chamfer.h"
@@ -284,19 +285,33 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
                                 root_rho, &local);
                       }
                     });
-  std::vector<LeafMatch> all;
   MatchStats st;
   st.root_locations = static_cast<std::int64_t>(roots.size());
   st.budget_exhausted = options.max_evaluations > 0 && t.spent.load() >= options.max_evaluations;
+  // The leaf matches bucketed by leaf (a counting sort straight from the
+  // workers' lists).
+  const std::uint32_t leaf_begin = tree.level_begin(kTreeLevels);
+  const std::size_t num_leaves = tree.nodes().size() - leaf_begin;
+  std::vector<std::size_t> start(num_leaves + 1, 0);
   locals.combine_each([&](const Traversal::Local& l) {
-    all.insert(all.end(), l.matches.begin(), l.matches.end());
+    for (const LeafMatch& m : l.matches) ++start[m.leaf - leaf_begin + 1];
     for (int k = 0; k < kTreeLevels; ++k) {
       st.evaluated[k] += l.evaluated[k];
       st.passed[k] += l.passed[k];
     }
   });
-  // Deterministic order: by score, then leaf and location.
-  std::sort(all.begin(), all.end(), [&](const LeafMatch& a, const LeafMatch& b) {
+  for (std::size_t k = 0; k < num_leaves; ++k) start[k + 1] += start[k];
+  std::vector<LeafMatch> bucketed(start.back());
+  {
+    std::vector<std::size_t> cursor(start.begin(), start.end() - 1);
+    locals.combine_each([&](const Traversal::Local& l) {
+      for (const LeafMatch& m : l.matches) bucketed[cursor[m.leaf - leaf_begin]++] = m;
+    });
+    locals.clear();
+  }
+  st.leaf_matches_before_nms = static_cast<std::int64_t>(bucketed.size());
+  // Deterministic order: by score, then leaf and location (a total order).
+  const auto ranks_before = [&](const LeafMatch& a, const LeafMatch& b) {
     if (likelihoods) {
       if (a.log_posterior != b.log_posterior) return a.log_posterior > b.log_posterior;
     }
@@ -304,28 +319,47 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
     if (a.leaf != b.leaf) return a.leaf < b.leaf;
     if (a.y != b.y) return a.y < b.y;
     return a.x < b.x;
-  });
-  st.leaf_matches_before_nms = static_cast<std::int64_t>(all.size());
+  };
   // NMS per leaf: drop a lower-ranked match of the same leaf within
-  // nms_pixels in x and y.
-  std::vector<LeafMatch> kept;
-  std::vector<std::vector<std::uint32_t>> kept_by_leaf;  // indices into kept, per leaf
-  const std::uint32_t leaf_begin = tree.level_begin(kTreeLevels);
-  kept_by_leaf.resize(tree.nodes().size() - leaf_begin);
-  for (const LeafMatch& m : all) {
-    auto& list = kept_by_leaf[m.leaf - leaf_begin];
-    bool suppressed = false;
-    for (std::uint32_t k : list) {
-      if (std::abs(kept[k].x - m.x) <= options.nms_pixels && std::abs(kept[k].y - m.y) <= options.nms_pixels) {
-        suppressed = true;
-        break;
+  // nms_pixels in x and y of a kept one. It only compares matches of one
+  // leaf, so each leaf is done on its own (in parallel), in its rank order,
+  // with the kept matches marked in a grid over the view's region; the kept
+  // ones are then ranked together. The same result as one pass over all
+  // matches in rank order.
+  const cv::Rect& roi = view.edges.roi;
+  const int u = options.nms_pixels;
+  std::vector<char> keep(bucketed.size(), 0);
+  tbb::enumerable_thread_specific<std::vector<char>> grids;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, num_leaves), [&](const tbb::blocked_range<std::size_t>& r) {
+    std::vector<char>& grid = grids.local();
+    grid.resize(static_cast<std::size_t>(roi.area()), 0);
+    for (std::size_t leaf = r.begin(); leaf < r.end(); ++leaf) {
+      const auto b = bucketed.begin() + static_cast<std::ptrdiff_t>(start[leaf]);
+      const auto e = bucketed.begin() + static_cast<std::ptrdiff_t>(start[leaf + 1]);
+      if (b == e) continue;
+      std::sort(b, e, ranks_before);
+      for (auto it = b; it != e; ++it) {
+        const int x = it->x - roi.x, y = it->y - roi.y;
+        bool suppressed = false;
+        for (int yy = std::max(0, y - u); yy <= std::min(roi.height - 1, y + u) && !suppressed; ++yy)
+          for (int xx = std::max(0, x - u); xx <= std::min(roi.width - 1, x + u) && !suppressed; ++xx)
+            suppressed = grid[static_cast<std::size_t>(yy) * roi.width + xx] != 0;
+        if (suppressed) continue;
+        grid[static_cast<std::size_t>(y) * roi.width + x] = 1;
+        keep[static_cast<std::size_t>(it - bucketed.begin())] = 1;
       }
+      for (auto it = b; it != e; ++it)  // clear the marks for the next leaf
+        if (keep[static_cast<std::size_t>(it - bucketed.begin())])
+          grid[static_cast<std::size_t>(it->y - roi.y) * roi.width + (it->x - roi.x)] = 0;
     }
-    if (suppressed) continue;
-    list.push_back(static_cast<std::uint32_t>(kept.size()));
-    kept.push_back(m);
-    if (options.max_leaf_matches > 0 && static_cast<int>(kept.size()) >= options.max_leaf_matches) break;
-  }
+  });
+  std::vector<LeafMatch> kept;
+  for (std::size_t i = 0; i < bucketed.size(); ++i)
+    if (keep[i]) kept.push_back(bucketed[i]);
+  std::vector<LeafMatch>().swap(bucketed);
+  std::sort(kept.begin(), kept.end(), ranks_before);
+  if (options.max_leaf_matches > 0 && static_cast<int>(kept.size()) > options.max_leaf_matches)
+    kept.resize(static_cast<std::size_t>(options.max_leaf_matches));
   st.leaf_matches = static_cast<std::int64_t>(kept.size());
   for (const LeafMatch& m : kept) st.poses += tree.nodes()[m.leaf].num_poses;
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
