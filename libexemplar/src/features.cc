@@ -261,8 +261,7 @@ OrientedDistanceTransform OrientedDistanceTransform::ComputeFromPoints(
     }
     // DIST_MASK_PRECISE with DIST_L2 is the exact Euclidean transform.
     cv::distanceTransform(source, distance, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
-    cv::min(distance, truncation, distance);
-    distance.copyTo(channel);  // same size and type: writes into storage_
+    cv::min(distance, truncation, channel);  // same size and type: writes into storage_
   }
   // Every edge pixel is in at least its own bin's channel, so the
   // orientation-free DT is exactly the minimum over the channels.
