@@ -292,6 +292,14 @@ std::optional<sq::BodyShape> SubjectShapeOfPerson(const Dataset& dataset, int pe
   return dataset.LoadSubjectShape(subjects[person_id].id);
 }
 
+sq::BodyShape RequireSubjectShape(const Dataset& dataset, int person_id) {
+  const std::optional<sq::BodyShape> shape = SubjectShapeOfPerson(dataset, person_id);
+  if (!shape)
+    throw std::runtime_error(dataset.dir().string() + ": no subject shape of person " + std::to_string(person_id) +
+                             " (shapes/<subject>.json; the experiment needs the true shape)");
+  return *shape;
+}
+
 // ---------------------------------------------------------------------------
 // The whole step
 

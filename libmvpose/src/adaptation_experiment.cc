@@ -87,13 +87,8 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
 
   for (std::size_t i = 0; i < scenes.size(); ++i) {
     const HeldOutScene& held = scenes[i];
-    const Dataset dataset = Dataset::Open(held.dataset);
-    if (!dataset.HasGroundTruth())
-      throw std::runtime_error(held.dataset.string() + ": no groundtruth.jsonl (the experiment needs ground truth)");
-    const std::optional<sq::BodyShape> subject = SubjectShapeOfPerson(dataset, 0);
-    if (!subject)
-      throw std::runtime_error(held.dataset.string() +
-                               ": no subject shape (shapes/<subject>.json; the experiment needs the true shape)");
+    const Dataset dataset = OpenHeldOutScene(held);
+    const sq::BodyShape subject = RequireSubjectShape(dataset, 0);
     const std::vector<FrameRecord> truth = dataset.LoadGroundTruth();
     const std::string tag = "[" + std::to_string(i + 1) + "/" + std::to_string(scenes.size()) + "] ";
 
@@ -109,9 +104,9 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
     if (scene.train_end - scene.train_first < 2 || scene.test_end - scene.train_end < 2)
       throw std::runtime_error(held.dataset.string() + ": " + std::to_string(info.num_frames) +
                                " frames are too few for a training and a test part of at least 2 frames");
-    scene.generic_vertex_error_cm = 100 * sq::ModelVertexError(generic.shape, *subject);
+    scene.generic_vertex_error_cm = 100 * sq::ModelVertexError(generic.shape, subject);
     scene.generic_shape = generic.shape;
-    scene.subject_shape = *subject;
+    scene.subject_shape = subject;
     const fs::path dir = options.out_dir / scene.name;
     fs::create_directories(dir);
 
@@ -180,7 +175,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       s.repetition = repetition;
       s.selected_frames = r.selected_frames;
       s.input = Evaluate(FramesOf(train_poses, r.selected_frames), FramesOf(train_truth, r.selected_frames));
-      s.vertex_error_cm = 100 * sq::ModelVertexError(r.shape, *subject);
+      s.vertex_error_cm = 100 * sq::ModelVertexError(r.shape, subject);
       s.objective_before = r.objective_before;
       s.objective_after = r.objective_after;
       s.selection_seconds = r.frames_seconds + r.selection_seconds;
@@ -212,7 +207,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
     // shape (random: the repetition nearest to the repetitions' mean error).
     if (options.recover) {
       std::vector<std::pair<std::string, const sq::BodyShape*>> variants = {{"generic", nullptr}};
-      if (options.recover_true_shape) variants.emplace_back("true shape", &*subject);
+      if (options.recover_true_shape) variants.emplace_back("true shape", &subject);
       for (adapt::FrameSelectionMethod method : options.selections) {
         const AdaptationExperimentShape* pick = nullptr;
         double mean = 0;
@@ -233,7 +228,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       for (const auto& [label, shape] : variants) {
         AdaptationExperimentRecovery rec;
         rec.label = label;
-        rec.vertex_error_cm = shape ? 100 * sq::ModelVertexError(*shape, *subject) : scene.generic_vertex_error_cm;
+        rec.vertex_error_cm = shape ? 100 * sq::ModelVertexError(*shape, subject) : scene.generic_vertex_error_cm;
         std::optional<RecognitionModel> adapted;
         if (shape) {
           adapt::TreeAdaptationOptions tree_options;
@@ -273,7 +268,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       const auto t0 = std::chrono::steady_clock::now();
       const RunSummary summary = RunDataset(dataset, generic, online, frames_progress);
       rec.seconds = SecondsSince(t0);
-      rec.vertex_error_cm = 100 * sq::ModelVertexError(summary.final_shape, *subject);
+      rec.vertex_error_cm = 100 * sq::ModelVertexError(summary.final_shape, subject);
       rec.evaluation = Evaluate(ReadFrameRecords(online.out), FramesIn(truth, scene.train_end, scene.test_end));
       rec.file = online.out;
       report.written_files.push_back(online.out);

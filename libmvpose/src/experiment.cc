@@ -104,6 +104,13 @@ std::string SceneReuseMismatch(const DatasetInfo& existing, const SynthOptions& 
   return "";
 }
 
+Dataset OpenHeldOutScene(const HeldOutScene& scene) {
+  Dataset dataset = Dataset::Open(scene.dataset);
+  if (!dataset.HasGroundTruth())
+    throw std::runtime_error(scene.dataset.string() + ": no groundtruth.jsonl (the experiment needs ground truth)");
+  return dataset;
+}
+
 std::vector<HeldOutScene> PrepareHeldOutScenes(const HeldOutScenes& options, const std::filesystem::path& generate_dir,
                                                const std::function<void(const std::string&)>& progress) {
   std::string why;
@@ -168,10 +175,7 @@ TrackingExperimentReport RunTrackingExperiment(const RecognitionModel& model, co
 
   // 2. Both trackers on every scene.
   for (std::size_t i = 0; i < scenes.size(); ++i) {
-    const Dataset dataset = Dataset::Open(scenes[i].dataset);
-    if (!dataset.HasGroundTruth())
-      throw std::runtime_error(scenes[i].dataset.string() +
-                               ": no groundtruth.jsonl (the experiment needs ground truth)");
+    const Dataset dataset = OpenHeldOutScene(scenes[i]);
     const std::vector<FrameRecord> truth = dataset.LoadGroundTruth();
     TrackingExperimentScene scene;
     scene.name = scenes[i].name;

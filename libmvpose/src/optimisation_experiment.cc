@@ -101,9 +101,7 @@ OptimisationExperimentReport RunOptimisationExperiment(const RecognitionModel& m
   const double deg = M_PI / 180;
   for (std::size_t i = 0; i < report.scenes.size(); ++i) {
     const HeldOutScene& held = report.scenes[i];
-    const Dataset dataset = Dataset::Open(held.dataset);
-    if (!dataset.HasGroundTruth())
-      throw std::runtime_error(held.dataset.string() + ": no groundtruth.jsonl (the experiment needs ground truth)");
+    const Dataset dataset = OpenHeldOutScene(held);
     const std::vector<FrameRecord> truth = dataset.LoadGroundTruth();
     Recogniser rec(model, dataset.calibration(), options.config);
     if (!options.use_true_masks) rec.Bootstrap(dataset);

@@ -94,13 +94,8 @@ SelectionExperimentReport RunSelectionExperiment(const SelectionExperimentOption
   const double deg = M_PI / 180;
   for (std::size_t i = 0; i < report.scenes.size(); ++i) {
     const HeldOutScene& held = report.scenes[i];
-    const Dataset dataset = Dataset::Open(held.dataset);
-    if (!dataset.HasGroundTruth())
-      throw std::runtime_error(held.dataset.string() + ": no groundtruth.jsonl (the experiment needs ground truth)");
-    const std::optional<sq::BodyShape> subject = SubjectShapeOfPerson(dataset, 0);
-    if (!subject)
-      throw std::runtime_error(held.dataset.string() +
-                               ": no subject shape (shapes/<subject>.json; the experiment needs the true shape)");
+    const Dataset dataset = OpenHeldOutScene(held);
+    const sq::BodyShape subject = RequireSubjectShape(dataset, 0);
     // Candidates: the frames where person 0 has a full-body ground truth.
     std::vector<int> frames;
     std::vector<sq::FullBodyPose> truth;
@@ -133,7 +128,7 @@ SelectionExperimentReport RunSelectionExperiment(const SelectionExperimentOption
           noisy[d] += (d < 3 ? options.position_sigma_m : options.angle_sigma_deg * deg) * normal(rng);
         }
         observed.push_back(builder.Build(frames[k], noisy, /*with_colour=*/false));
-        error_cm.push_back(100 * sq::PosedVertexError(generic, noisy.UpperBody(), *subject, truth[k].UpperBody()));
+        error_cm.push_back(100 * sq::PosedVertexError(generic, noisy.UpperBody(), subject, truth[k].UpperBody()));
       }
       double all = 0;
       for (double e : error_cm) all += e;

@@ -202,6 +202,9 @@ double CrowdedShare(const std::vector<FrameRecord>& records);
 
 // The ground-truth shape of a person (see above), or nullopt.
 std::optional<sq::BodyShape> SubjectShapeOfPerson(const Dataset& dataset, int person_id);
+// The same for what needs it (the experiments): std::runtime_error naming
+// the dataset when the shape is not there.
+sq::BodyShape RequireSubjectShape(const Dataset& dataset, int person_id);
 
 struct AdaptOptions {
   sq::BodyShape initial_shape = sq::BodyShape::Generic();

@@ -52,6 +52,10 @@ struct HeldOutScene {
 std::vector<HeldOutScene> PrepareHeldOutScenes(const HeldOutScenes& scenes, const std::filesystem::path& generate_dir,
                                                const std::function<void(const std::string&)>& progress = {});
 
+// The dataset of a held-out scene; std::runtime_error naming it when it
+// has no groundtruth.jsonl (every experiment needs ground truth).
+Dataset OpenHeldOutScene(const HeldOutScene& scene);
+
 struct TrackingExperimentOptions {
   std::filesystem::path out_dir;
   // Generated into out_dir/scenes.
