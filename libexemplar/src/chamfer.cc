@@ -78,6 +78,15 @@ BiChamferScore ChamferBi(std::span<const EdgePoint> exemplar,
   if (exemplar_dt.bins() != scene_dt.bins() || scene.orientation_bins != scene_dt.bins()) {
     throw std::invalid_argument("ChamferBi: exemplar_dt, scene and scene_dt must have the same bins");
   }
+  return ChamferBi(ChamferUni(exemplar, 1, loc_x, loc_y, scene_dt), exemplar_dt, loc_x, loc_y, scene, crop_px);
+}
+
+BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exemplar_dt, int loc_x, int loc_y,
+                         const EdgeMap& scene, float crop_px) {
+  CheckDt(exemplar_dt, "ChamferBi: exemplar_dt");
+  if (exemplar_dt.bins() != scene.orientation_bins) {
+    throw std::invalid_argument("ChamferBi: exemplar_dt and scene must have the same bins");
+  }
   if (!(crop_px >= 0) || !(crop_px < exemplar_dt.truncation())) {
     throw std::invalid_argument("ChamferBi: crop_px must be in [0, exemplar_dt.truncation())");
   }
@@ -88,7 +97,7 @@ BiChamferScore ChamferBi(std::span<const EdgePoint> exemplar,
   }
 
   BiChamferScore score;
-  score.forward = ChamferUni(exemplar, 1, loc_x, loc_y, scene_dt);
+  score.forward = forward;
 
   // Reverse term: scene points inside the exemplar DT's roi placed at loc.
   const cv::Rect& er = exemplar_dt.roi();

@@ -256,6 +256,7 @@ struct RankedMatch {
   double score = 0;
   bool exact = false;
   float chamfer_bi = 0;  // with exact
+  float forward = 0;     // the forward term of d_bi (the bound's)
   int view = 0;          // view_index
   std::uint32_t leaf = 0;
   std::uint32_t order = 0;  // position in the pooled list (views in turn, matches in order)
@@ -296,12 +297,9 @@ std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const
     }
   }
   st.leaf_matches = static_cast<std::int64_t>(pooled.size());
-  const auto exact_score = [&](const Source& s, float* bi) {
+  const auto exact_score = [&](const Source& s, float forward, float* bi) {
     const LeafMatch& m = *s.match;
-    const TreeNode& leaf = tree.nodes()[m.leaf];
-    *bi = ChamferBi(tree.points(leaf), leaf_dts.Get(m.leaf), m.x, m.y, s.view->view->edges, s.view->view->dt,
-                    options.crop_pixels)
-              .total();
+    *bi = ChamferBi(forward, leaf_dts.Get(m.leaf), m.x, m.y, s.view->view->edges, options.crop_pixels).total();
     return LeafPoseLogPosterior(tree, m.leaf, *bi, likelihoods);
   };
   std::vector<RankedMatch> heap(pooled.size());
@@ -312,10 +310,10 @@ std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const
     r.view = s.view->view_index;
     r.leaf = s.match->leaf;
     r.order = static_cast<std::uint32_t>(i);
-    const float forward = ChamferUni(tree.points(tree.nodes()[r.leaf]), 1, s.match->x, s.match->y, s.view->view->dt);
-    r.score = LeafPoseLogPosteriorBound(tree, r.leaf, forward, likelihoods);
+    r.forward = ChamferUni(tree.points(tree.nodes()[r.leaf]), 1, s.match->x, s.match->y, s.view->view->dt);
+    r.score = LeafPoseLogPosteriorBound(tree, r.leaf, r.forward, likelihoods);
     if (!std::isfinite(r.score)) {  // no bound: the full score
-      r.score = exact_score(s, &r.chamfer_bi);
+      r.score = exact_score(s, r.forward, &r.chamfer_bi);
       r.exact = true;
       scored.fetch_add(1, std::memory_order_relaxed);
     }
@@ -353,7 +351,7 @@ std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const
         heap.pop_back();
       }
       tbb::parallel_for(std::size_t{0}, batch.size(), [&](std::size_t i) {
-        batch[i].score = exact_score(pooled[batch[i].order], &batch[i].chamfer_bi);
+        batch[i].score = exact_score(pooled[batch[i].order], batch[i].forward, &batch[i].chamfer_bi);
         batch[i].exact = true;
       });
       scored.fetch_add(static_cast<std::int64_t>(batch.size()), std::memory_order_relaxed);

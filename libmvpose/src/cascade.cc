@@ -229,6 +229,7 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
       // scoring them all, at a fraction of the cost.
       struct Pixel {
         cv::Point q;
+        float forward;
         double bound;
         int along;
       };
@@ -238,7 +239,7 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
                 [&](int x, int y) {
                   if (!vj.features.LocationAllowed(x, y)) return;
                   const float forward = exemplar::ChamferUni(pts, 1, x, y, vj.features.dt);
-                  pixels.push_back({cv::Point(x, y),
+                  pixels.push_back({cv::Point(x, y), forward,
                                     exemplar::LeafPoseLogPosteriorBound(*frame.tree, *leaf_j, forward,
                                                                         frame.selection_likelihoods),
                                     static_cast<int>(pixels.size())});
@@ -249,9 +250,8 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
       int best_along = 0;
       for (const Pixel& p : pixels) {
         if (p.bound < best) break;
-        const float o = exemplar::ChamferBi(pts, leaf_dt, p.q.x, p.q.y, vj.features.edges, vj.features.dt,
-                                            options_.crop_pixels)
-                            .total();
+        const float o =
+            exemplar::ChamferBi(p.forward, leaf_dt, p.q.x, p.q.y, vj.features.edges, options_.crop_pixels).total();
         const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, *leaf_j, o, frame.selection_likelihoods);
         if (lp > best || (lp == best && p.along < best_along)) best = lp, best_q = p.q, best_along = p.along;
       }

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mvpose/dataset.h"
+#include "mvpose/sq/metrics.h"
 
 namespace mvpose {
 namespace {
@@ -189,9 +190,7 @@ EvaluationResult Evaluate(const std::vector<FrameRecord>& estimates,
         continue;
       }
       const PersonRecord& e = est[match_of_gt[g]];
-      std::array<double, sq::kNumLocations> d;
-      for (int l = 0; l < sq::kNumLocations; ++l)
-        d[l] = (e.locations[l] - truth[g].locations[l]).norm();
+      const std::array<double, sq::kNumLocations> d = sq::LocationDistances(e.locations, truth[g].locations);
       all.Add(d);
       per_person[truth[g].id].Add(d);
       const double dx = all.pose.back();

@@ -12,6 +12,7 @@
 #include "mvpose/dataset.h"
 #include "mvpose/plot.h"
 #include "mvpose/sq/kinematics.h"
+#include "mvpose/sq/metrics.h"
 #include "experiment_text.h"
 
 namespace mvpose {
@@ -22,10 +23,7 @@ using experiment_text::SecondsSince;
 
 // (Q10) of a pose of the model's shape against a ground-truth record, cm.
 double ErrorCm(const sq::BodyShape& shape, const sq::UpperBodyPose& pose, const PersonRecord& truth) {
-  const sq::PosedBody body = sq::PoseBody(shape, pose);
-  double sum = 0;
-  for (int l = 0; l < sq::kNumLocations; ++l) sum += (body.locations[l] - truth.locations[l]).norm();
-  return 100 * sum / sq::kNumLocations;
+  return 100 * sq::PoseDistance(sq::PoseBody(shape, pose).locations, truth.locations);
 }
 
 struct Summary {

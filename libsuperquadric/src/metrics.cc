@@ -9,17 +9,25 @@
 
 namespace mvpose::sq {
 
-std::array<double, kNumLocations> LocationDistances(const PosedBody& a, const PosedBody& b) {
+std::array<double, kNumLocations> LocationDistances(const std::array<Eigen::Vector3d, kNumLocations>& a,
+                                                    const std::array<Eigen::Vector3d, kNumLocations>& b) {
   std::array<double, kNumLocations> d{};
-  for (int i = 0; i < kNumLocations; ++i) d[i] = (a.locations[i] - b.locations[i]).norm();
+  for (int i = 0; i < kNumLocations; ++i) d[i] = (a[i] - b[i]).norm();
   return d;
 }
 
-double PoseDistance(const PosedBody& a, const PosedBody& b) {
+std::array<double, kNumLocations> LocationDistances(const PosedBody& a, const PosedBody& b) {
+  return LocationDistances(a.locations, b.locations);
+}
+
+double PoseDistance(const std::array<Eigen::Vector3d, kNumLocations>& a,
+                    const std::array<Eigen::Vector3d, kNumLocations>& b) {
   double sum = 0.0;
   for (double d : LocationDistances(a, b)) sum += d;
   return sum / kNumLocations;
 }
+
+double PoseDistance(const PosedBody& a, const PosedBody& b) { return PoseDistance(a.locations, b.locations); }
 
 double PoseDistance(const BodyShape& shape, const UpperBodyPose& a, const UpperBodyPose& b) {
   return PoseDistance(PoseBody(shape, a), PoseBody(shape, b));

@@ -268,6 +268,10 @@ TEST(ChamferBi, MatchesBruteForceOnRandomSets) {
     EXPECT_NEAR(s.forward, forward, 1e-4) << trial;
     EXPECT_NEAR(s.reverse, reverse, 1e-4) << trial;
     EXPECT_EQ(s.reverse_points, count) << trial;
+    // With the forward term given (as the lazy rankings do): bit-identical.
+    const BiChamferScore given = ChamferBi(ChamferUni(ex, 1, loc.x, loc.y, scene_dt), ex_dt, loc.x, loc.y, scene, crop);
+    EXPECT_EQ(given.total(), s.total()) << trial;
+    EXPECT_EQ(given.reverse_points, s.reverse_points) << trial;
   }
 }
 

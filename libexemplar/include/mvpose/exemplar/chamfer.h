@@ -47,6 +47,11 @@ BiChamferScore ChamferBi(std::span<const EdgePoint> exemplar,
                          const OrientedDistanceTransform& exemplar_dt, int loc_x, int loc_y,
                          const EdgeMap& scene, const OrientedDistanceTransform& scene_dt,
                          float crop_px = 10.f);
+// The same with the forward term already computed (ChamferUni(exemplar, 1,
+// loc_x, loc_y, scene_dt), e.g. as the bound of a lazy ranking): only the
+// reverse term is computed; the total is bit-identical.
+BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exemplar_dt, int loc_x, int loc_y,
+                         const EdgeMap& scene, float crop_px = 10.f);
 
 // Symmetric exemplar-to-exemplar distance for clustering, both at their origins:
 // ChamferUni(a, 1, 0, 0, dt_b) + ChamferUni(b, 1, 0, 0, dt_a).

@@ -11,11 +11,16 @@
 
 namespace mvpose::sq {
 
-// ||v_i(a) - v_i(b)|| for each location i of B, indexed by Location.
+// ||v_i(a) - v_i(b)|| for each location i of B, indexed by Location; of
+// posed bodies or of the 8 locations themselves (e.g. a ground-truth record's).
 std::array<double, kNumLocations> LocationDistances(const PosedBody& a, const PosedBody& b);
+std::array<double, kNumLocations> LocationDistances(const std::array<Eigen::Vector3d, kNumLocations>& a,
+                                                    const std::array<Eigen::Vector3d, kNumLocations>& b);
 
 // (Q10) d_x = mean over the 8 locations of ||v_i(a) - v_i(b)||.
 double PoseDistance(const PosedBody& a, const PosedBody& b);
+double PoseDistance(const std::array<Eigen::Vector3d, kNumLocations>& a,
+                    const std::array<Eigen::Vector3d, kNumLocations>& b);
 double PoseDistance(const BodyShape& shape, const UpperBodyPose& a, const UpperBodyPose& b);
 double PoseDistance(const BodyShape& shape, const FullBodyPose& a, const FullBodyPose& b);
 
