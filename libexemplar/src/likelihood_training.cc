@@ -301,11 +301,18 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
                                                          static_cast<std::uint32_t>(l));
         nontarget[l].insert(nontarget[l].end(), local[l].begin(), local[l].end());
       }
+      // Pose-selection non-targets: a uniform sample of the view's leaf
+      // matches other than the true leaf (here or nearby). The best-ranked
+      // matches would be a sample biased towards good scores: most of them
+      // are poses close to the truth at the true location, which would put
+      // the non-target density left of the target one and invert (E8).
       last_matches[v].clear();
-      for (const LeafMatch& lm : matches) {
-        if (lm.leaf == truth[v].leaf) continue;  // the true leaf, here or nearby
-        if (static_cast<int>(last_matches[v].size()) >= options.max_selection_samples_per_view) break;
-        last_matches[v].push_back(lm);
+      for (const LeafMatch& lm : matches)
+        if (lm.leaf != truth[v].leaf) last_matches[v].push_back(lm);
+      if (static_cast<int>(last_matches[v].size()) > options.max_selection_samples_per_view) {
+        std::mt19937 sample_rng(options.seed + 7919u * static_cast<std::uint32_t>(v + 1));
+        std::shuffle(last_matches[v].begin(), last_matches[v].end(), sample_rng);
+        last_matches[v].resize(static_cast<std::size_t>(options.max_selection_samples_per_view));
       }
     }
     // Keep the pass-1 samples for levels the traversal never reached.

@@ -193,6 +193,43 @@ TEST(TrainLikelihoods, TargetDensitiesLieBelowNonTargetAtEveryLevel) {
   EXPECT_GE(f.report.selection_nontarget_samples, 20);
 }
 
+// Pose selection's non-target density describes the leaf matches (E8)
+// ranks, not only the best of them: its median lies in the middle half of
+// the d_bi of all leaf matches other than the true leaf (a sample of the
+// best-ranked matches sits in the lowest quarter).
+TEST(TrainLikelihoods, SelectionNonTargetIsTheScoreOfTypicalLeafMatches) {
+  const Fixture& f = Get();
+  const ExemplarTree& tree = *f.tree;
+  const MatchLikelihoods m = MatchLikelihoods::FromDensitySet(f.trained);
+  const TreeBuildOptions build = BuildOptionsOf(tree);
+  const LeafDistanceTransforms leaf_dts(tree, build.view.orientation_bins, build.orientation_tolerance_bins,
+                                        build.dt_truncation, build.dt_margin);
+  std::vector<double> scores;
+  std::size_t most_per_view = 0;
+  for (const TrainingView& v : f.valid_views) {
+    const std::vector<LeafMatch> matches = MatchView(tree, *v.features, &m, f.training.match);
+    most_per_view = std::max(most_per_view, matches.size());
+    const std::uint32_t leaf = *tree.FindLeaf(v.true_key);
+    for (const LeafMatch& lm : matches) {
+      if (lm.leaf == leaf) continue;
+      scores.push_back(ChamferBi(tree.points(tree.nodes()[lm.leaf]), leaf_dts.Get(lm.leaf), lm.x, lm.y,
+                                 v.features->edges, v.features->dt, f.training.selection.crop_pixels)
+                           .total());
+    }
+  }
+  // The sample must be a real subset for the test to say anything.
+  ASSERT_GT(most_per_view, 4u * static_cast<std::size_t>(f.training.max_selection_samples_per_view));
+  std::sort(scores.begin(), scores.end());
+  const double q25 = scores[scores.size() / 4], q75 = scores[3 * scores.size() / 4];
+  const SelectionLikelihoods s = SelectionLikelihoods::FromDensitySet(f.trained, static_cast<int>(tree.level(1).size()));
+  const Density& d = s.nontarget_pooled;
+  const double median = d.family == DensityFamily::kLogNormal ? std::exp(d.mu) : d.mu;
+  std::cout << "[ select   ] d_bi of " << scores.size() << " leaf matches: quartiles " << q25 << " " << q75
+            << "; non-target median " << median << std::endl;
+  EXPECT_GT(median, q25);
+  EXPECT_LT(median, q75);
+}
+
 TEST(TrainLikelihoods, CalibratedTauKeepsTheTruePath) {
   const Fixture& f = Get();
   const ExemplarTree& tree = *f.tree;

@@ -51,9 +51,9 @@ struct LikelihoodTrainingOptions {
   std::int64_t max_evaluations_per_view = 4000000;
   // Off-path scores kept per view and level in a traversal pass.
   std::int64_t max_samples_per_view = 20000;
-  // Pose-selection non-targets: the best-ranked leaf matches of each view
-  // in the last traversal pass, at most this many (those pose selection
-  // sees first).
+  // Pose-selection non-targets: a uniform sample of the leaf matches of
+  // each view in the last traversal pass (the true leaf excluded), at most
+  // this many.
   int max_selection_samples_per_view = 1000;
   std::int64_t max_samples_per_density = 200000;
   // tau_l = this quantile of the true path's level-l posterior.
