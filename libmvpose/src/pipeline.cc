@@ -96,6 +96,7 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"verify_exemplar.blob_radius", &e.blob_radius},
       {"verify_render.max_keep", &c.render_verifier.max_keep},
       {"verify_render.monotone_likelihood", &c.render_verifier.monotone_likelihood},
+      {"verify_render.exemplar_evidence", &c.render_verifier.exemplar_evidence},
       {"optimise.enabled", &c.optimise},
       {"optimise.top", &c.optimise_top},
       {"optimise.iterations", &c.optimise_iterations},

@@ -158,7 +158,7 @@ void RenderVerifier::Score(const PersonFrame& frame, std::vector<Hypothesis>* hy
         cue_sum += cue->LogTerm(frame, static_cast<int>(c), h, outlines[c]);
     ScoreFromViews(frame, scores, &h, options_.monotone_likelihood);
     h.log_cues = cue_sum;
-    h.log_score = h.log_render + cue_sum;
+    h.log_score = h.log_render + cue_sum + (options_.exemplar_evidence ? h.log_exemplar : 0.0);
   });
 }
 

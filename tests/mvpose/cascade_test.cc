@@ -123,6 +123,44 @@ TEST(Cascade, RenderVerifierRanksTheTruePoseAbovePerturbedOnes) {
   EXPECT_EQ(hyps[0].key, 0u) << "the true pose is not ranked first";
 }
 
+// With exemplar_evidence the rank is (M4) times (M1): the same render
+// scores, log_score gains log_exemplar, and a hypothesis far better by (M1)
+// overtakes the true pose that (M4) alone ranks first.
+TEST(Cascade, RenderVerifierWithExemplarEvidenceRanksByBothPosteriors) {
+  const Fixture& fx = Clean();
+  PreparedFrame p = Prepare(1);
+  ASSERT_GE(p.frame.views.size(), 2u);
+  std::vector<Hypothesis> hyps(2);
+  hyps[0].pose = p.truth;
+  hyps[0].key = 0;
+  sq::UpperBodyPose::Vector v = p.truth.vector();
+  v[0] += 0.12;  // 12 cm to the side
+  hyps[1].pose = sq::UpperBodyPose(v);
+  hyps[1].key = 1;
+  for (Hypothesis& h : hyps) FillLocations(fx.shape, &h);
+  std::vector<Hypothesis> plain = hyps;
+  RenderVerifierOptions alone;
+  alone.exemplar_evidence = false;
+  RenderVerifier(alone, fx.shape).Verify(p.frame, &plain);
+  ASSERT_EQ(plain.size(), 2u);
+  ASSERT_EQ(plain[0].key, 0u) << "(M4) alone must prefer the truth here";
+  const double render_gap = plain[0].log_render - plain[1].log_render;
+  ASSERT_GT(render_gap, 0.0);
+  // (M1) favours the shifted pose by more than (M4) favours the truth.
+  hyps[0].log_exemplar = -2.0 * render_gap - 1.0;
+  hyps[1].log_exemplar = 0.0;
+  RenderVerifierOptions with;
+  with.exemplar_evidence = true;
+  RenderVerifier(with, fx.shape).Verify(p.frame, &hyps);
+  ASSERT_EQ(hyps.size(), 2u);
+  EXPECT_EQ(hyps[0].key, 1u);
+  for (const Hypothesis& h : hyps) {
+    const Hypothesis& same = plain[h.key == plain[0].key ? 0 : 1];
+    EXPECT_EQ(h.log_render, same.log_render);
+    EXPECT_DOUBLE_EQ(h.log_score, h.log_render + h.log_cues + h.log_exemplar);
+  }
+}
+
 }  // namespace
 }  // namespace mvpose
 
