@@ -176,12 +176,14 @@ struct RenderVerifierOptions {
   // is never less likely (docs/local-optimisation.md); false = the density
   // as learned.
   bool monotone_likelihood = false;
-  // Rank by (M4) times the hypothesis's exemplar-based posterior (M1); the
-  // method ranks by (M4) alone (false). The silhouette outline cannot tell
+  // Rank by (M4) times the hypothesis's exemplar-based posterior (M1)
+  // instead of (M4) alone (the method). The silhouette outline cannot tell
   // apart poses with the same outline and other inner edges, the exemplar
-  // edges can (docs/local-optimisation.md §2). Hypotheses without (M1)
+  // edges can; it improves the single-frame rank 1 but made tracking follow
+  // the turned pose on held-out scenes, so it is off by default
+  // (docs/local-optimisation.md §2). Hypotheses without (M1)
   // (log_exemplar = 0, e.g. predictions) are ranked by (M4).
-  bool exemplar_evidence = true;
+  bool exemplar_evidence = false;
   float crop_pixels = 10.f;
   double mesh_spacing = 0.01;
 };
