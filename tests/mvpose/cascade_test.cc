@@ -138,17 +138,22 @@ TEST(Cascade, RenderVerifierWithExemplarEvidenceRanksByBothPosteriors) {
   hyps[1].pose = sq::UpperBodyPose(v);
   hyps[1].key = 1;
   for (Hypothesis& h : hyps) FillLocations(fx.shape, &h);
-  std::vector<Hypothesis> plain = hyps;
   RenderVerifierOptions alone;
   alone.exemplar_evidence = false;
-  RenderVerifier(alone, fx.shape).Verify(p.frame, &plain);
-  ASSERT_EQ(plain.size(), 2u);
-  ASSERT_EQ(plain[0].key, 0u) << "(M4) alone must prefer the truth here";
-  const double render_gap = plain[0].log_render - plain[1].log_render;
-  ASSERT_GT(render_gap, 0.0);
+  RenderVerifier m4(alone, fx.shape);
+  std::vector<Hypothesis> probe = hyps;
+  m4.Score(p.frame, &probe);
+  const double render_gap = probe[0].log_render - probe[1].log_render;
+  ASSERT_GT(render_gap, 0.0) << "(M4) alone must prefer the truth here";
   // (M1) favours the shifted pose by more than (M4) favours the truth.
   hyps[0].log_exemplar = -2.0 * render_gap - 1.0;
   hyps[1].log_exemplar = 0.0;
+  // Off: (M1) is ignored, the truth stays first.
+  std::vector<Hypothesis> plain = hyps;
+  m4.Verify(p.frame, &plain);
+  ASSERT_EQ(plain.size(), 2u);
+  EXPECT_EQ(plain[0].key, 0u);
+  for (const Hypothesis& h : plain) EXPECT_DOUBLE_EQ(h.log_score, h.log_render + h.log_cues);
   RenderVerifierOptions with;
   with.exemplar_evidence = true;
   RenderVerifier(with, fx.shape).Verify(p.frame, &hyps);
