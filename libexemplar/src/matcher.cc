@@ -26,13 +26,6 @@ std::string LevelName(int level, const char* what) {
 // log(1 + exp(a)) without overflow.
 double Softplus(double a) { return a > 30 ? a : std::log1p(std::exp(a)); }
 
-struct Evaluation {
-  int level = 1;
-  std::uint32_t node = 0;
-  int x = 0, y = 0;
-  double parent_log_posterior = 0;
-};
-
 struct Traversal {
   const ExemplarTree& tree;
   const ViewFeatures& view;
@@ -45,8 +38,13 @@ struct Traversal {
   // Evaluations spent across threads (only counted with a budget).
   mutable std::atomic<std::int64_t> spent{0};
 
+  // With MatchOptions::nms_above_leaves: passed level L-1 nodes are kept in
+  // Local::parents instead of being expanded.
+  bool stop_above_leaves = false;
+
   struct Local {
     std::vector<LeafMatch> matches;
+    std::vector<LeafMatch> parents;  // passed level L-1 nodes (stop_above_leaves)
     std::array<std::int64_t, kTreeLevels> evaluated{};
     std::array<std::int64_t, kTreeLevels> passed{};
   };
@@ -74,6 +72,16 @@ struct Traversal {
       local->matches.push_back({node_index, x, y, o, log_post});
       return;
     }
+    if (stop_above_leaves && level == kTreeLevels - 1) {
+      local->parents.push_back({node_index, x, y, o, log_post});
+      return;
+    }
+    VisitChildren(level, node_index, x, y, log_post, local);
+  }
+
+  // Visits the children of a passed level-l node at (x, y).
+  void VisitChildren(int level, std::uint32_t node_index, int x, int y, double log_post, Local* local) const {
+    const TreeNode& node = tree.nodes()[node_index];
     const std::vector<int>& offsets = child_offsets[level - 1];
     const double child_rho = std::min(
         0.5, 1.0 / (static_cast<double>(node.num_children) * static_cast<double>(offsets.size() * offsets.size())));
@@ -88,6 +96,77 @@ struct Traversal {
     }
   }
 };
+
+// Deterministic order of the matches of one view: by log posterior (with
+// likelihoods), then chamfer, node and location (a total order).
+struct RanksBefore {
+  bool by_posterior = true;
+  bool operator()(const LeafMatch& a, const LeafMatch& b) const {
+    if (by_posterior && a.log_posterior != b.log_posterior) return a.log_posterior > b.log_posterior;
+    if (a.chamfer != b.chamfer) return a.chamfer < b.chamfer;
+    if (a.leaf != b.leaf) return a.leaf < b.leaf;
+    if (a.y != b.y) return a.y < b.y;
+    return a.x < b.x;
+  }
+};
+
+// NMS per node of the matches in the workers' lists `list` (nodes
+// [node_begin, node_begin + num_nodes)), which it empties: a lower-ranked
+// match of the same node within u px in x and y of a kept one is dropped.
+// NMS only compares matches of one node, so the matches are bucketed by node
+// (a counting sort straight from the lists) and each node is done on its own
+// (in parallel), in its rank order, with the kept matches marked in a grid
+// over roi: the same result as one pass over all matches in rank order.
+// Returns the kept matches grouped by node, each group in rank order; the
+// count before NMS goes to *before when given.
+std::vector<LeafMatch> SuppressPerNode(tbb::combinable<Traversal::Local>* locals,
+                                       std::vector<LeafMatch> Traversal::Local::*list, std::uint32_t node_begin,
+                                       std::size_t num_nodes, const cv::Rect& roi, int u,
+                                       const RanksBefore& ranks_before, std::int64_t* before) {
+  std::vector<std::size_t> start(num_nodes + 1, 0);
+  locals->combine_each([&](const Traversal::Local& l) {
+    for (const LeafMatch& m : l.*list) ++start[m.leaf - node_begin + 1];
+  });
+  for (std::size_t k = 0; k < num_nodes; ++k) start[k + 1] += start[k];
+  std::vector<LeafMatch> bucketed(start.back());
+  {
+    std::vector<std::size_t> cursor(start.begin(), start.end() - 1);
+    locals->combine_each([&](Traversal::Local& l) {
+      for (const LeafMatch& m : l.*list) bucketed[cursor[m.leaf - node_begin]++] = m;
+      std::vector<LeafMatch>().swap(l.*list);
+    });
+  }
+  if (before) *before = static_cast<std::int64_t>(bucketed.size());
+  std::vector<char> keep(bucketed.size(), 0);
+  tbb::enumerable_thread_specific<std::vector<char>> grids;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, num_nodes), [&](const tbb::blocked_range<std::size_t>& r) {
+    std::vector<char>& grid = grids.local();
+    grid.resize(static_cast<std::size_t>(roi.area()), 0);
+    for (std::size_t node = r.begin(); node < r.end(); ++node) {
+      const auto b = bucketed.begin() + static_cast<std::ptrdiff_t>(start[node]);
+      const auto e = bucketed.begin() + static_cast<std::ptrdiff_t>(start[node + 1]);
+      if (b == e) continue;
+      std::sort(b, e, ranks_before);
+      for (auto it = b; it != e; ++it) {
+        const int x = it->x - roi.x, y = it->y - roi.y;
+        bool suppressed = false;
+        for (int yy = std::max(0, y - u); yy <= std::min(roi.height - 1, y + u) && !suppressed; ++yy)
+          for (int xx = std::max(0, x - u); xx <= std::min(roi.width - 1, x + u) && !suppressed; ++xx)
+            suppressed = grid[static_cast<std::size_t>(yy) * roi.width + xx] != 0;
+        if (suppressed) continue;
+        grid[static_cast<std::size_t>(y) * roi.width + x] = 1;
+        keep[static_cast<std::size_t>(it - bucketed.begin())] = 1;
+      }
+      for (auto it = b; it != e; ++it)  // clear the marks for the next node
+        if (keep[static_cast<std::size_t>(it - bucketed.begin())])
+          grid[static_cast<std::size_t>(it->y - roi.y) * roi.width + (it->x - roi.x)] = 0;
+    }
+  });
+  std::vector<LeafMatch> kept;
+  for (std::size_t i = 0; i < bucketed.size(); ++i)
+    if (keep[i]) kept.push_back(bucketed[i]);
+  return kept;
+}
 
 }  // namespace
 
@@ -173,6 +252,7 @@ MatchStats& MatchStats::operator+=(const MatchStats& o) {
     passed[l] += o.passed[l];
   }
   root_locations += o.root_locations;
+  parents_after_nms += o.parents_after_nms;
   leaf_matches_before_nms += o.leaf_matches_before_nms;
   leaf_matches += o.leaf_matches;
   poses += o.poses;
@@ -185,6 +265,7 @@ std::string MatchStats::ToString() const {
   std::ostringstream s;
   s << "root locations " << root_locations << "; evaluated/passed per level:";
   for (int l = 0; l < kTreeLevels; ++l) s << " " << evaluated[l] << "/" << passed[l];
+  if (parents_after_nms > 0) s << "; level " << kTreeLevels - 1 << " after NMS " << parents_after_nms;
   s << "; leaf matches " << leaf_matches_before_nms << " -> " << leaf_matches << " after NMS ("
     << poses << " poses); " << seconds * 1e3 << " ms" << (budget_exhausted ? "; evaluation budget spent" : "");
   return s.str();
@@ -255,6 +336,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
   if (view.dt.empty()) throw std::invalid_argument("MatchView: the view has no distance transform");
 
   Traversal t{tree, view, likelihoods, options, LevelSubsample(tree, options), {}, observer, {}, {}};
+  t.stop_above_leaves = options.nms_above_leaves && kTreeLevels >= 2;
   for (int l = 0; l < kTreeLevels; ++l) {
     t.log_tau[l] = likelihoods ? std::log(likelihoods->tau[l]) : 0.0;
     if (l + 1 < kTreeLevels) t.child_offsets[l] = ChildOffsets(options.grid_steps[l], options.grid_steps[l + 1]);
@@ -287,76 +369,36 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
                     });
   MatchStats st;
   st.root_locations = static_cast<std::int64_t>(roots.size());
+  const cv::Rect& roi = view.edges.roi;
+  const RanksBefore ranks_before{likelihoods != nullptr};
+  if (t.stop_above_leaves) {
+    // NMS of the passed level L-1 nodes, then their children from the kept ones.
+    const std::uint32_t parent_begin = tree.level_begin(kTreeLevels - 1);
+    const std::vector<LeafMatch> parents =
+        SuppressPerNode(&locals, &Traversal::Local::parents, parent_begin,
+                        tree.level_begin(kTreeLevels) - parent_begin, roi, options.nms_pixels, ranks_before,
+                        nullptr);
+    st.parents_after_nms = static_cast<std::int64_t>(parents.size());
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, parents.size(), 16),
+                      [&](const tbb::blocked_range<std::size_t>& r) {
+                        Traversal::Local& local = locals.local();
+                        for (std::size_t i = r.begin(); i < r.end(); ++i) {
+                          const LeafMatch& p = parents[i];
+                          t.VisitChildren(kTreeLevels - 1, p.leaf, p.x, p.y, p.log_posterior, &local);
+                        }
+                      });
+  }
   st.budget_exhausted = options.max_evaluations > 0 && t.spent.load() >= options.max_evaluations;
-  // The leaf matches bucketed by leaf (a counting sort straight from the
-  // workers' lists).
-  const std::uint32_t leaf_begin = tree.level_begin(kTreeLevels);
-  const std::size_t num_leaves = tree.nodes().size() - leaf_begin;
-  std::vector<std::size_t> start(num_leaves + 1, 0);
   locals.combine_each([&](const Traversal::Local& l) {
-    for (const LeafMatch& m : l.matches) ++start[m.leaf - leaf_begin + 1];
     for (int k = 0; k < kTreeLevels; ++k) {
       st.evaluated[k] += l.evaluated[k];
       st.passed[k] += l.passed[k];
     }
   });
-  for (std::size_t k = 0; k < num_leaves; ++k) start[k + 1] += start[k];
-  std::vector<LeafMatch> bucketed(start.back());
-  {
-    std::vector<std::size_t> cursor(start.begin(), start.end() - 1);
-    locals.combine_each([&](const Traversal::Local& l) {
-      for (const LeafMatch& m : l.matches) bucketed[cursor[m.leaf - leaf_begin]++] = m;
-    });
-    locals.clear();
-  }
-  st.leaf_matches_before_nms = static_cast<std::int64_t>(bucketed.size());
-  // Deterministic order: by score, then leaf and location (a total order).
-  const auto ranks_before = [&](const LeafMatch& a, const LeafMatch& b) {
-    if (likelihoods) {
-      if (a.log_posterior != b.log_posterior) return a.log_posterior > b.log_posterior;
-    }
-    if (a.chamfer != b.chamfer) return a.chamfer < b.chamfer;
-    if (a.leaf != b.leaf) return a.leaf < b.leaf;
-    if (a.y != b.y) return a.y < b.y;
-    return a.x < b.x;
-  };
-  // NMS per leaf: drop a lower-ranked match of the same leaf within
-  // nms_pixels in x and y of a kept one. It only compares matches of one
-  // leaf, so each leaf is done on its own (in parallel), in its rank order,
-  // with the kept matches marked in a grid over the view's region; the kept
-  // ones are then ranked together. The same result as one pass over all
-  // matches in rank order.
-  const cv::Rect& roi = view.edges.roi;
-  const int u = options.nms_pixels;
-  std::vector<char> keep(bucketed.size(), 0);
-  tbb::enumerable_thread_specific<std::vector<char>> grids;
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, num_leaves), [&](const tbb::blocked_range<std::size_t>& r) {
-    std::vector<char>& grid = grids.local();
-    grid.resize(static_cast<std::size_t>(roi.area()), 0);
-    for (std::size_t leaf = r.begin(); leaf < r.end(); ++leaf) {
-      const auto b = bucketed.begin() + static_cast<std::ptrdiff_t>(start[leaf]);
-      const auto e = bucketed.begin() + static_cast<std::ptrdiff_t>(start[leaf + 1]);
-      if (b == e) continue;
-      std::sort(b, e, ranks_before);
-      for (auto it = b; it != e; ++it) {
-        const int x = it->x - roi.x, y = it->y - roi.y;
-        bool suppressed = false;
-        for (int yy = std::max(0, y - u); yy <= std::min(roi.height - 1, y + u) && !suppressed; ++yy)
-          for (int xx = std::max(0, x - u); xx <= std::min(roi.width - 1, x + u) && !suppressed; ++xx)
-            suppressed = grid[static_cast<std::size_t>(yy) * roi.width + xx] != 0;
-        if (suppressed) continue;
-        grid[static_cast<std::size_t>(y) * roi.width + x] = 1;
-        keep[static_cast<std::size_t>(it - bucketed.begin())] = 1;
-      }
-      for (auto it = b; it != e; ++it)  // clear the marks for the next leaf
-        if (keep[static_cast<std::size_t>(it - bucketed.begin())])
-          grid[static_cast<std::size_t>(it->y - roi.y) * roi.width + (it->x - roi.x)] = 0;
-    }
-  });
-  std::vector<LeafMatch> kept;
-  for (std::size_t i = 0; i < bucketed.size(); ++i)
-    if (keep[i]) kept.push_back(bucketed[i]);
-  std::vector<LeafMatch>().swap(bucketed);
+  const std::uint32_t leaf_begin = tree.level_begin(kTreeLevels);
+  std::vector<LeafMatch> kept =
+      SuppressPerNode(&locals, &Traversal::Local::matches, leaf_begin, tree.nodes().size() - leaf_begin, roi,
+                      options.nms_pixels, ranks_before, &st.leaf_matches_before_nms);
   std::sort(kept.begin(), kept.end(), ranks_before);
   if (options.max_leaf_matches > 0 && static_cast<int>(kept.size()) > options.max_leaf_matches)
     kept.resize(static_cast<std::size_t>(options.max_leaf_matches));

@@ -85,6 +85,7 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"features.dt_truncation", &c.features.dt_truncation},
       {"match.nms_pixels", &g.match.nms_pixels},
       {"match.max_leaf_matches", &g.match.max_leaf_matches},
+      {"match.nms_above_leaves", &g.match.nms_above_leaves},
       {"select.crop_pixels", &g.selection.crop_pixels},
       {"select.nms_distance", &g.selection.nms_distance},
       {"select.max_candidates", &g.selection.max_candidates},
@@ -335,6 +336,11 @@ std::string StageTimings::ToTable(int frames) const {
     s << "    (nodes evaluated/passed per level, per frame:";
     for (int l = 0; l < exemplar::kTreeLevels; ++l) {
       std::snprintf(buf, sizeof buf, " %.0f/%.0f", match.evaluated[l] / n, match.passed[l] / n);
+      s << buf;
+    }
+    if (match.parents_after_nms > 0) {
+      std::snprintf(buf, sizeof buf, "; level %d after NMS %.0f", exemplar::kTreeLevels - 1,
+                    match.parents_after_nms / n);
       s << buf;
     }
     std::snprintf(buf, sizeof buf, "; leaf matches %.0f, %.0f after NMS)\n", match.leaf_matches_before_nms / n,

@@ -10,6 +10,7 @@
 #include <mutex>
 #include <numbers>
 #include <random>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <tuple>
@@ -323,6 +324,52 @@ void CheckRunConsistency(const ExemplarTree& tree, const std::vector<std::uint32
       for (int dx : off) in_roi += view.edges.roi.contains(cv::Point(e.x + dx, e.y + dy)) ? 1 : 0;
     expected_children[e.level] += in_roi * tree.nodes()[e.node].num_children;
   }
+  // Brute-force NMS per node in rank order (at most `cap` kept, 0 = all).
+  const auto suppress = [&](std::vector<LeafMatch> list, int cap) {
+    std::sort(list.begin(), list.end(), [&](const LeafMatch& a, const LeafMatch& b) {
+      if (likelihoods && a.log_posterior != b.log_posterior) return a.log_posterior > b.log_posterior;
+      return std::tie(a.chamfer, a.leaf, a.y, a.x) < std::tie(b.chamfer, b.leaf, b.y, b.x);
+    });
+    std::vector<LeafMatch> kept;
+    for (const LeafMatch& m : list) {
+      bool suppressed = false;
+      for (const LeafMatch& k : kept)
+        suppressed |= k.leaf == m.leaf && std::abs(k.x - m.x) <= options.nms_pixels &&
+                      std::abs(k.y - m.y) <= options.nms_pixels;
+      if (!suppressed) kept.push_back(m);
+      if (cap > 0 && static_cast<int>(kept.size()) == cap) break;
+    }
+    return kept;
+  };
+  if (options.nms_above_leaves) {
+    // Only the passed level L-1 nodes that survive their NMS have children evaluated.
+    std::vector<LeafMatch> parents;
+    for (const ObservedEvaluation& e : run.evaluations)
+      if (e.level == kTreeLevels - 1 && passes(e)) parents.push_back({e.node, e.x, e.y, e.chamfer, e.log_posterior});
+    const std::vector<LeafMatch> kept_parents = suppress(parents, 0);
+    EXPECT_EQ(run.stats.parents_after_nms, static_cast<std::int64_t>(kept_parents.size()));
+    EXPECT_LT(kept_parents.size(), parents.size()) << "the test frame should have parents to suppress";
+    std::set<std::tuple<std::uint32_t, int, int>> kept_at;
+    expected_children[kTreeLevels - 1] = 0;
+    const auto off = ChildOffsets(options.grid_steps[kTreeLevels - 2], options.grid_steps[kTreeLevels - 1]);
+    for (const LeafMatch& k : kept_parents) {
+      kept_at.insert({k.leaf, k.x, k.y});
+      for (int dy : off)
+        for (int dx : off)
+          if (view.edges.roi.contains(cv::Point(k.x + dx, k.y + dy)))
+            expected_children[kTreeLevels - 1] += tree.nodes()[k.leaf].num_children;
+    }
+    for (const ObservedEvaluation& e : run.evaluations) {
+      if (e.level != kTreeLevels) continue;
+      bool from_kept = false;
+      for (int dy : off)
+        for (int dx : off) from_kept |= kept_at.count({parent[e.node], e.x - dx, e.y - dy}) > 0;
+      EXPECT_TRUE(from_kept) << "a leaf of a suppressed parent was evaluated: node " << e.node << " at " << e.x
+                             << "," << e.y;
+    }
+  } else {
+    EXPECT_EQ(run.stats.parents_after_nms, 0);
+  }
   for (int l = 1; l < kTreeLevels; ++l) EXPECT_EQ(evaluated[l], expected_children[l]) << "level " << l + 1;
   const double root_rho = std::min(0.5, 1.0 / (double(tree.level(1).size()) * double(roots)));
   for (const ObservedEvaluation& e : run.evaluations) {
@@ -350,18 +397,7 @@ void CheckRunConsistency(const ExemplarTree& tree, const std::vector<std::uint32
   }
 
   // Order and NMS, by brute force from the observed leaf passes.
-  std::sort(before_nms.begin(), before_nms.end(), [&](const LeafMatch& a, const LeafMatch& b) {
-    if (likelihoods && a.log_posterior != b.log_posterior) return a.log_posterior > b.log_posterior;
-    return std::tie(a.chamfer, a.leaf, a.y, a.x) < std::tie(b.chamfer, b.leaf, b.y, b.x);
-  });
-  std::vector<LeafMatch> expected;
-  for (const LeafMatch& m : before_nms) {
-    bool suppressed = false;
-    for (const LeafMatch& k : expected)
-      suppressed |= k.leaf == m.leaf && std::abs(k.x - m.x) <= options.nms_pixels && std::abs(k.y - m.y) <= options.nms_pixels;
-    if (!suppressed) expected.push_back(m);
-    if (options.max_leaf_matches > 0 && static_cast<int>(expected.size()) == options.max_leaf_matches) break;
-  }
+  const std::vector<LeafMatch> expected = suppress(before_nms, options.max_leaf_matches);
   ASSERT_EQ(run.matches.size(), expected.size());
   for (std::size_t i = 0; i < expected.size(); ++i) {
     EXPECT_EQ(run.matches[i].leaf, expected[i].leaf) << i;
@@ -421,6 +457,51 @@ TEST_F(SyntheticFrameMatching, StatsScoresOrderAndNmsAreConsistent) {
       for (const LeafMatch& lm : run.matches) EXPECT_GE(lm.log_posterior, std::log(m.tau[3]));
     }
   }
+}
+
+TEST_F(SyntheticFrameMatching, NmsAboveLeavesEvaluatesTheLeavesOfTheKeptParentsOnly) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const std::uint32_t seed = mvpose::testing::TestSeed(778);
+  std::mt19937 rng(seed);
+  const std::vector<std::uint64_t> keys = TestKeys(seed, 4);
+  std::uniform_int_distribution<int> shift(-9, 9);
+  MatchLikelihoods m = TestLikelihoods(DensityFamily::kNormal);
+  m.tau = {1e-3, 1e-3, 1e-3, 1e-3};
+  std::int64_t leaves_full = 0, leaves_early = 0;
+  int found = 0;
+  for (std::uint64_t key : keys) {
+    SCOPED_TRACE("pose key " + std::to_string(key));
+    const SyntheticFrame f =
+        MakeFrame(*t.renderer, t.space->PoseOf(key), cv::Point(37, 21), cv::Point(shift(rng), shift(rng)), &rng);
+    const ViewFeatures view = ComputeViewFeatures(f.image, f.foreground, f.roi, FeatureOptions{});
+    for (const MatchLikelihoods* likelihoods : {static_cast<const MatchLikelihoods*>(nullptr), static_cast<const MatchLikelihoods*>(&m)}) {
+      SCOPED_TRACE(likelihoods ? "with likelihoods" : "fallback");
+      MatchOptions options;
+      const MatchRun full = RunMatch(tree, view, likelihoods, options);
+      options.nms_above_leaves = true;
+      const MatchRun early = RunMatch(tree, view, likelihoods, options);
+      CheckRunConsistency(tree, t.parent, view, likelihoods, options, early);
+      // Above the leaves the traversal is the same.
+      for (int l = 0; l + 1 < kTreeLevels; ++l) {
+        EXPECT_EQ(early.stats.evaluated[l], full.stats.evaluated[l]) << "level " << l + 1;
+        EXPECT_EQ(early.stats.passed[l], full.stats.passed[l]) << "level " << l + 1;
+      }
+      EXPECT_LT(early.stats.evaluated[kTreeLevels - 1], full.stats.evaluated[kTreeLevels - 1]);
+      leaves_full += full.stats.evaluated[kTreeLevels - 1];
+      leaves_early += early.stats.evaluated[kTreeLevels - 1];
+      // The true leaf is still found near its origin: within the NMS
+      // radius of a kept parent and that of the leaf.
+      if (!likelihoods) {
+        const int rank = RankOf(early.matches, *tree.FindLeaf(key), f.truth, 2 * options.nms_pixels);
+        EXPECT_GT(rank, 0) << "the true leaf is not among the " << early.matches.size() << " leaf matches";
+        found += rank > 0 ? 1 : 0;
+      }
+    }
+  }
+  std::cout << "[ summary  ] leaf evaluations " << leaves_full << " -> " << leaves_early
+            << " with NMS above the leaves; true leaf found in " << found << " of " << keys.size() << " frames"
+            << std::endl;
 }
 
 TEST_F(SyntheticFrameMatching, EvaluationBudgetBoundsTheTraversalAndSamplesTheWholeImage) {

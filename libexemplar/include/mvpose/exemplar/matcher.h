@@ -67,6 +67,12 @@ struct MatchOptions {
   std::array<float, kTreeLevels> chamfer_fallback = {9.f, 8.f, 7.f, 6.f};
   // Safety cap on leaf matches kept after NMS (0 = no cap).
   int max_leaf_matches = 0;
+  // NMS above the leaves (an extension; false = the method): the passed
+  // level L-1 nodes get the same NMS as the leaves (per node, nms_pixels)
+  // before their children are evaluated, so that a leaf is evaluated at the
+  // kept locations of its parent only rather than at every location where
+  // the parent passed, most of which the leaf NMS would drop again.
+  bool nms_above_leaves = false;
   // Safety budget of node evaluations per view (0 = none, the method). Once
   // it is spent no further node is evaluated; the (root, level-1 node) pairs
   // are then visited in a fixed pseudo-random order, so that what was
@@ -88,6 +94,7 @@ struct MatchStats {
   std::array<std::int64_t, kTreeLevels> evaluated{};
   std::array<std::int64_t, kTreeLevels> passed{};
   std::int64_t root_locations = 0;
+  std::int64_t parents_after_nms = 0;  // level L-1 nodes expanded (nms_above_leaves), else 0
   std::int64_t leaf_matches_before_nms = 0;
   std::int64_t leaf_matches = 0;
   std::int64_t poses = 0;  // sum of |Pi_s| over the kept leaf matches
