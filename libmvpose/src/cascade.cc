@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <tuple>
 
 #include <tbb/parallel_for.h>
 
@@ -44,6 +45,17 @@ void Bresenham(cv::Point a, cv::Point b, const Fn& fn) {
     if (e2 <= dx) err += dx, a.y += sy;
   }
 }
+
+// One search of exemplar verification: the best pixel of the segment a-b
+// of view `view` for leaf `leaf`. Ordered so that equal searches are adjacent.
+struct SegmentSearch {
+  int view = -1;
+  std::uint32_t leaf = 0;
+  cv::Point a, b;
+  bool operator<(const SegmentSearch& o) const {
+    return std::tie(view, leaf, a.x, a.y, b.x, b.y) < std::tie(o.view, o.leaf, o.a.x, o.a.y, o.b.x, o.b.y);
+  }
+};
 
 // Clips the segment p0-p1 to a rectangle (Liang-Barsky); false if outside.
 bool ClipSegment(const cv::Rect& r, Eigen::Vector2d* p0, Eigen::Vector2d* p1) {
@@ -157,9 +169,16 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
     axis_yaw[v] = exemplar::ExemplarYaw(have_blob ? Eigen::Vector3d(frame.foot_point - cam.center())
                                                   : cam.OpticalAxis());
   }
-  std::vector<char> keep(hyps->size(), 0);
-  tbb::parallel_for(std::size_t{0}, hyps->size(), [&](std::size_t idx) {
-    Hypothesis& h = (*hyps)[idx];
+  // Pass 1: per hypothesis and other view, the leaf and the pixel segment
+  // of the ray to search. Many hypotheses share both (the poses of one leaf
+  // match mostly land in the same leaf of another view), so each distinct
+  // search is done once (pass 2) and the hypotheses read its result (pass 3).
+  const std::size_t n_hyps = hyps->size();
+  const std::size_t slots = static_cast<std::size_t>(n_views);
+  std::vector<SegmentSearch> searches(n_hyps * slots);  // [hypothesis * n_views + j]; view -1 = none
+  std::vector<char> searchable(n_hyps, 0);
+  tbb::parallel_for(std::size_t{0}, n_hyps, [&](std::size_t idx) {
+    const Hypothesis& h = (*hyps)[idx];
     const int i = h.source_view;
     if (i < 0 || i >= n_views) return;
     const PersonView& vi = frame.views[i];
@@ -192,8 +211,6 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
       }
     }
     if (!(lo < hi)) return;
-    double log_m1 = h.log_selection;  // the source view's own term
-    std::vector<Eigen::Vector3d> origins{ci}, directions{di};
     for (int j = 0; j < n_views; ++j) {
       if (j == i) continue;
       const PersonView& vj = frame.views[j];
@@ -217,48 +234,91 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
       }
       if (!vj.ProjectScaled(ci + l0 * di, &a) || !vj.ProjectScaled(ci + l1 * di, &b)) return;
       if (!ClipSegment(vj.features.edges.roi, &a, &b)) return;
-      double best = -std::numeric_limits<double>::infinity();
-      cv::Point best_q;
-      const exemplar::TreeNode& leaf = frame.tree->nodes()[*leaf_j];
-      const auto pts = frame.tree->points(leaf);
-      const exemplar::OrientedDistanceTransform& leaf_dt = frame.leaf_dts->Get(*leaf_j);
-      // The best pixel of the segment by (E8) of d_bi, the first one along
-      // it on ties. Pixels are scored in the order of an upper bound from
-      // the forward term alone (LeafPoseLogPosteriorBound) and the full
-      // d_bi stops once no bound can reach the best: the same pixel as
-      // scoring them all, at a fraction of the cost.
-      struct Pixel {
-        cv::Point q;
-        float forward;
-        double bound;
-        int along;
-      };
-      std::vector<Pixel> pixels;
-      Bresenham(cv::Point(static_cast<int>(std::lround(a.x())), static_cast<int>(std::lround(a.y()))),
-                cv::Point(static_cast<int>(std::lround(b.x())), static_cast<int>(std::lround(b.y()))),
-                [&](int x, int y) {
-                  if (!vj.features.LocationAllowed(x, y)) return;
-                  const float forward = exemplar::ChamferUni(pts, 1, x, y, vj.features.dt);
-                  pixels.push_back({cv::Point(x, y), forward,
-                                    exemplar::LeafPoseLogPosteriorBound(*frame.tree, *leaf_j, forward,
-                                                                        frame.selection_likelihoods),
-                                    static_cast<int>(pixels.size())});
-                });
-      std::sort(pixels.begin(), pixels.end(), [](const Pixel& p, const Pixel& q) {
-        return p.bound > q.bound || (p.bound == q.bound && p.along < q.along);
-      });
-      int best_along = 0;
-      for (const Pixel& p : pixels) {
-        if (p.bound < best) break;
-        const float o =
-            exemplar::ChamferBi(p.forward, leaf_dt, p.q.x, p.q.y, vj.features.edges, options_.crop_pixels).total();
-        const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, *leaf_j, o, frame.selection_likelihoods);
-        if (lp > best || (lp == best && p.along < best_along)) best = lp, best_q = p.q, best_along = p.along;
-      }
-      if (!std::isfinite(best)) return;
-      log_m1 += best;  // (M1)
+      searches[idx * slots + j] = {j, *leaf_j,
+                                   cv::Point(static_cast<int>(std::lround(a.x())), static_cast<int>(std::lround(a.y()))),
+                                   cv::Point(static_cast<int>(std::lround(b.x())), static_cast<int>(std::lround(b.y())))};
+    }
+    searchable[idx] = 1;
+  });
+  // The distinct searches; search_of[slot] indexes them.
+  std::vector<std::size_t> order;
+  for (std::size_t idx = 0; idx < n_hyps; ++idx)
+    if (searchable[idx])
+      for (std::size_t j = 0; j < slots; ++j)
+        if (searches[idx * slots + j].view >= 0) order.push_back(idx * slots + j);
+  std::sort(order.begin(), order.end(),
+            [&](std::size_t a, std::size_t b) { return searches[a] < searches[b] || (!(searches[b] < searches[a]) && a < b); });
+  std::vector<std::size_t> search_of(searches.size(), 0);
+  std::vector<SegmentSearch> distinct;
+  for (std::size_t k = 0; k < order.size(); ++k) {
+    if (k == 0 || searches[order[k - 1]] < searches[order[k]]) distinct.push_back(searches[order[k]]);
+    search_of[order[k]] = distinct.size() - 1;
+  }
+  search_stats_.searches = static_cast<std::int64_t>(order.size());
+  search_stats_.distinct = static_cast<std::int64_t>(distinct.size());
+  // Pass 2: the best pixel of each distinct segment by (E8) of d_bi, the
+  // first one along it on ties. Pixels are scored in the order of an upper
+  // bound from the forward term alone (LeafPoseLogPosteriorBound) and the
+  // full d_bi stops once no bound can reach the best: the same pixel as
+  // scoring them all, at a fraction of the cost.
+  std::vector<double> best_of(distinct.size(), -std::numeric_limits<double>::infinity());
+  std::vector<cv::Point> best_q_of(distinct.size());
+  tbb::parallel_for(std::size_t{0}, distinct.size(), [&](std::size_t k) {
+    const SegmentSearch& task = distinct[k];
+    const PersonView& vj = frame.views[task.view];
+    const exemplar::TreeNode& leaf = frame.tree->nodes()[task.leaf];
+    const auto pts = frame.tree->points(leaf);
+    const exemplar::OrientedDistanceTransform& leaf_dt = frame.leaf_dts->Get(task.leaf);
+    struct Pixel {
+      cv::Point q;
+      float forward;
+      double bound;
+      int along;
+    };
+    std::vector<Pixel> pixels;
+    Bresenham(task.a, task.b, [&](int x, int y) {
+      if (!vj.features.LocationAllowed(x, y)) return;
+      const float forward = exemplar::ChamferUni(pts, 1, x, y, vj.features.dt);
+      pixels.push_back({cv::Point(x, y), forward,
+                        exemplar::LeafPoseLogPosteriorBound(*frame.tree, task.leaf, forward,
+                                                            frame.selection_likelihoods),
+                        static_cast<int>(pixels.size())});
+    });
+    std::sort(pixels.begin(), pixels.end(), [](const Pixel& p, const Pixel& q) {
+      return p.bound > q.bound || (p.bound == q.bound && p.along < q.along);
+    });
+    double best = -std::numeric_limits<double>::infinity();
+    cv::Point best_q;
+    int best_along = 0;
+    for (const Pixel& p : pixels) {
+      if (p.bound < best) break;
+      const float o =
+          exemplar::ChamferBi(p.forward, leaf_dt, p.q.x, p.q.y, vj.features.edges, options_.crop_pixels).total();
+      const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, task.leaf, o, frame.selection_likelihoods);
+      if (lp > best || (lp == best && p.along < best_along)) best = lp, best_q = p.q, best_along = p.along;
+    }
+    best_of[k] = best;
+    best_q_of[k] = best_q;
+  });
+  // Pass 3: (M1), triangulation and the checks per hypothesis.
+  std::vector<char> keep(n_hyps, 0);
+  tbb::parallel_for(std::size_t{0}, n_hyps, [&](std::size_t idx) {
+    if (!searchable[idx]) return;
+    Hypothesis& h = (*hyps)[idx];
+    const int i = h.source_view;
+    const PersonView& vi = frame.views[i];
+    const Eigen::Vector3d ci = vi.camera->center();
+    const Eigen::Vector3d di = vi.RayThrough(h.source_pixel.x(), h.source_pixel.y());
+    double log_m1 = h.log_selection;  // the source view's own term
+    std::vector<Eigen::Vector3d> origins{ci}, directions{di};
+    for (int j = 0; j < n_views; ++j) {
+      if (j == i) continue;
+      const std::size_t k = search_of[idx * slots + j];
+      if (!std::isfinite(best_of[k])) return;
+      log_m1 += best_of[k];  // (M1)
+      const PersonView& vj = frame.views[j];
       origins.push_back(vj.camera->center());
-      directions.push_back(vj.RayThrough(best_q.x, best_q.y));
+      directions.push_back(vj.RayThrough(best_q_of[k].x, best_q_of[k].y));
     }
     // Pairwise triangulation and the consistency check.
     std::vector<Eigen::Vector3d> points;

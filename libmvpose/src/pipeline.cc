@@ -314,6 +314,7 @@ StageTimings& StageTimings::operator+=(const StageTimings& o) {
   total += o.total;
   match += o.match;
   selection += o.selection;
+  epipolar += o.epipolar;
   return *this;
 }
 
@@ -352,6 +353,12 @@ std::string StageTimings::ToTable(int frames) const {
     s << buf;
   }
   row("exemplar-based verification (3.5.1)", exemplar_verification);
+  if (epipolar.searches > 0) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "    (epipolar searches per frame: %.0f, of them distinct %.0f)\n",
+                  epipolar.searches / n, epipolar.distinct / n);
+    s << buf;
+  }
   row("rendering-based verification (3.5.2)", rendering);
   row("local optimisation (3.5.3)", optimisation);
   if (tracking > 0) row("tracking: predictions + List Viterbi (4)", tracking);
@@ -467,6 +474,8 @@ std::vector<Hypothesis> Recogniser::RecognisePerson(const PersonFrame& frame, St
   t0 = Clock::now();
   exemplar_verifier_->Verify(frame, &hyps);
   t->exemplar_verification += Since(t0);
+  if (const auto* v = dynamic_cast<const ExemplarVerifier*>(exemplar_verifier_.get()))
+    t->epipolar += v->last_search_stats();
   notify("exemplar_verification", hyps);
   t0 = Clock::now();
   render_->Verify(frame, &hyps);

@@ -147,14 +147,28 @@ struct ExemplarVerifierOptions {
   // Hypotheses entering the stage at most (the generator's K_PosSel).
   int max_input = 30000;
 };
+// Epipolar searches of one Verify call: (hypothesis, other view) pairs and
+// the distinct (view, leaf, pixel segment) searches done for them.
+struct EpipolarSearchStats {
+  std::int64_t searches = 0;
+  std::int64_t distinct = 0;
+  EpipolarSearchStats& operator+=(const EpipolarSearchStats& o) {
+    searches += o.searches;
+    distinct += o.distinct;
+    return *this;
+  }
+};
+
 class ExemplarVerifier : public Verifier {
  public:
   explicit ExemplarVerifier(ExemplarVerifierOptions options) : options_(options) {}
   std::string name() const override { return "exemplar-based verification"; }
   void Verify(const PersonFrame& frame, std::vector<Hypothesis>* hyps) override;
+  const EpipolarSearchStats& last_search_stats() const { return search_stats_; }
 
  private:
   ExemplarVerifierOptions options_;
+  EpipolarSearchStats search_stats_;
 };
 
 // ---- Stage 3: rendering-based verification (mvpose.md §4) ----------------

@@ -39,9 +39,24 @@ struct PipelineConfig {
     p.blobs.min_voxels = 1000;
     return p;
   }
+  // Matching: with the learned thresholds the traversal passes most good
+  // and mediocre matches alike (docs/exemplar.md §9), about a million leaf
+  // matches per view instead of the method's ~3000. Two extensions bound
+  // that work: the NMS of the leaves' parents before the leaves are
+  // evaluated (match.nms_above_leaves) and at most 10,000 leaf matches per
+  // view, the best by the matching posterior and then the chamfer score
+  // (match.max_leaf_matches; about 370k poses on a 3-view frame of the
+  // default tree, the order of the method's K_PosHyp = 300k). Both off
+  // (false, 0) is the method (exemplar::MatchOptions' defaults).
+  static GeneratorOptions DefaultGenerator() {
+    GeneratorOptions g;
+    g.match.nms_above_leaves = true;
+    g.match.max_leaf_matches = 10000;
+    return g;
+  }
   PreprocessOptions preprocess = DefaultPreprocess();
   exemplar::FeatureOptions features;
-  GeneratorOptions generator;
+  GeneratorOptions generator = DefaultGenerator();
   ExemplarVerifierOptions exemplar_verifier;
   RenderVerifierOptions render_verifier;
   int optimise_top = 50;          // K_PosVerRdrOpt
@@ -107,6 +122,7 @@ struct StageTimings {
   // seconds are part of matching_selection; the rest is pose selection).
   exemplar::MatchStats match;
   exemplar::SelectionStats selection;  // pose selection, summed over people and frames
+  EpipolarSearchStats epipolar;        // exemplar-based verification's searches, likewise
   StageTimings& operator+=(const StageTimings& o);
   std::string ToTable(int frames) const;  // like the reference's Table 6.1
 };
