@@ -1,6 +1,7 @@
 #include "mvpose/cascade.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -261,6 +262,7 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
   // bound from the forward term alone (LeafPoseLogPosteriorBound) and the
   // full d_bi stops once no bound can reach the best: the same pixel as
   // scoring them all, at a fraction of the cost.
+  std::atomic<std::int64_t> pixels_walked{0}, pixels_scored{0};
   std::vector<double> best_of(distinct.size(), -std::numeric_limits<double>::infinity());
   std::vector<cv::Point> best_q_of(distinct.size());
   tbb::parallel_for(std::size_t{0}, distinct.size(), [&](std::size_t k) {
@@ -290,8 +292,10 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
     double best = -std::numeric_limits<double>::infinity();
     cv::Point best_q;
     int best_along = 0;
+    std::int64_t scored = 0;
     for (const Pixel& p : pixels) {
       if (p.bound < best) break;
+      ++scored;
       const float o =
           exemplar::ChamferBi(p.forward, leaf_dt, p.q.x, p.q.y, vj.features.edges, options_.crop_pixels).total();
       const double lp = exemplar::LeafPoseLogPosterior(*frame.tree, task.leaf, o, frame.selection_likelihoods);
@@ -299,7 +303,11 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
     }
     best_of[k] = best;
     best_q_of[k] = best_q;
+    pixels_walked.fetch_add(static_cast<std::int64_t>(pixels.size()), std::memory_order_relaxed);
+    pixels_scored.fetch_add(scored, std::memory_order_relaxed);
   });
+  search_stats_.pixels = pixels_walked.load();
+  search_stats_.scored = pixels_scored.load();
   // Pass 3: (M1), triangulation and the checks per hypothesis.
   std::vector<char> keep(n_hyps, 0);
   tbb::parallel_for(std::size_t{0}, n_hyps, [&](std::size_t idx) {

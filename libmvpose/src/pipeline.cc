@@ -355,8 +355,10 @@ std::string StageTimings::ToTable(int frames) const {
   row("exemplar-based verification (3.5.1)", exemplar_verification);
   if (epipolar.searches > 0) {
     char buf[160];
-    std::snprintf(buf, sizeof buf, "    (epipolar searches per frame: %.0f, of them distinct %.0f)\n",
-                  epipolar.searches / n, epipolar.distinct / n);
+    std::snprintf(buf, sizeof buf,
+                  "    (epipolar searches per frame: %.0f, of them distinct %.0f; %.0f pixels walked, %.0f scored "
+                  "by (E3))\n",
+                  epipolar.searches / n, epipolar.distinct / n, epipolar.pixels / n, epipolar.scored / n);
     s << buf;
   }
   row("rendering-based verification (3.5.2)", rendering);

@@ -99,6 +99,41 @@ TEST(Cascade, ExemplarVerificationTriangulatesTheTrueHypothesis) {
   }
 }
 
+// Candidates that share (view, leaf, segment) share one epipolar search;
+// each keeps the result it gets when verified on its own.
+TEST(Cascade, ExemplarVerificationDoesEachDistinctSearchOnceWithTheSameResult) {
+  PreparedFrame p = Prepare(0);
+  ASSERT_GE(p.frame.views.size(), 2u);
+  const int n = static_cast<int>(p.frame.views.size());
+  std::vector<Hypothesis> solo(static_cast<std::size_t>(n)), batch;
+  for (int v = 0; v < n; ++v) {
+    std::vector<Hypothesis> one{TrueHypothesis(p.frame, v, p.truth)};
+    batch.push_back(one[0]);
+    batch.push_back(one[0]);  // the same candidate twice: the same searches
+    ExemplarVerifier verifier(ExemplarVerifierOptions{});
+    verifier.Verify(p.frame, &one);
+    ASSERT_EQ(one.size(), 1u) << "view " << v;
+    solo[static_cast<std::size_t>(v)] = one[0];
+    const EpipolarSearchStats& st = verifier.last_search_stats();
+    EXPECT_EQ(st.searches, n - 1);
+    EXPECT_EQ(st.distinct, n - 1);
+    EXPECT_GT(st.scored, 0);
+    EXPECT_LE(st.scored, st.pixels);
+  }
+  ExemplarVerifier verifier(ExemplarVerifierOptions{});
+  verifier.Verify(p.frame, &batch);
+  const EpipolarSearchStats& st = verifier.last_search_stats();
+  EXPECT_EQ(st.searches, 2 * n * (n - 1));
+  EXPECT_LE(st.distinct, n * (n - 1));
+  EXPECT_GE(st.distinct, n - 1);
+  ASSERT_FALSE(batch.empty());
+  for (const Hypothesis& h : batch) {
+    const Hypothesis& alone = solo[static_cast<std::size_t>(h.source_view)];
+    EXPECT_EQ(h.log_exemplar, alone.log_exemplar) << "view " << h.source_view;
+    EXPECT_EQ(h.pose.vector(), alone.pose.vector()) << "view " << h.source_view;
+  }
+}
+
 TEST(Cascade, RenderVerifierRanksTheTruePoseAbovePerturbedOnes) {
   const Fixture& fx = Clean();
   PreparedFrame p = Prepare(1);

@@ -149,12 +149,18 @@ struct ExemplarVerifierOptions {
 };
 // Epipolar searches of one Verify call: (hypothesis, other view) pairs and
 // the distinct (view, leaf, pixel segment) searches done for them.
+// In the distinct searches: the foreground pixels walked (forward term each)
+// and those that needed the full d_bi.
 struct EpipolarSearchStats {
   std::int64_t searches = 0;
   std::int64_t distinct = 0;
+  std::int64_t pixels = 0;
+  std::int64_t scored = 0;
   EpipolarSearchStats& operator+=(const EpipolarSearchStats& o) {
     searches += o.searches;
     distinct += o.distinct;
+    pixels += o.pixels;
+    scored += o.scored;
     return *this;
   }
 };
