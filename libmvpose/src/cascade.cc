@@ -171,9 +171,9 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
                                                   : cam.OpticalAxis());
   }
   // Pass 1: per hypothesis and other view, the leaf and the pixel segment
-  // of the ray to search. Many hypotheses share both (the poses of one leaf
-  // match mostly land in the same leaf of another view), so each distinct
-  // search is done once (pass 2) and the hypotheses read its result (pass 3).
+  // of the ray to search. Hypotheses can share both (poses of one leaf match
+  // that land in the same leaf of another view), so each distinct search is
+  // done once (pass 2) and the hypotheses read its result (pass 3).
   const std::size_t n_hyps = hyps->size();
   const std::size_t slots = static_cast<std::size_t>(n_views);
   std::vector<SegmentSearch> searches(n_hyps * slots);  // [hypothesis * n_views + j]; view -1 = none

@@ -147,10 +147,10 @@ struct ExemplarVerifierOptions {
   // Hypotheses entering the stage at most (the generator's K_PosSel).
   int max_input = 30000;
 };
-// Epipolar searches of one Verify call: (hypothesis, other view) pairs and
-// the distinct (view, leaf, pixel segment) searches done for them.
-// In the distinct searches: the foreground pixels walked (forward term each)
-// and those that needed the full d_bi.
+// Epipolar searches of one Verify call: (hypothesis, other view) pairs, the
+// distinct (view, leaf, pixel segment) searches done for them, and in those
+// the foreground pixels walked (forward term each) and those that needed
+// the full d_bi.
 struct EpipolarSearchStats {
   std::int64_t searches = 0;
   std::int64_t distinct = 0;
