@@ -41,16 +41,16 @@ struct PipelineConfig {
   }
   // Matching: with the learned thresholds the traversal passes most good
   // and mediocre matches alike (docs/exemplar.md §9), about a million leaf
-  // matches per view instead of the method's ~3000. Two extensions bound
-  // that work: the NMS of the leaves' parents before the leaves are
-  // evaluated (match.nms_above_leaves) and at most 10,000 leaf matches per
-  // view, the best by the matching posterior and then the chamfer score
-  // (match.max_leaf_matches; about 370k poses on a 3-view frame of the
-  // default tree, the order of the method's K_PosHyp = 300k). Both off
-  // (false, 0) is the method (exemplar::MatchOptions' defaults).
+  // matches per view instead of the method's ~3000. At most 10,000 leaf
+  // matches per view go on to pose selection, the best by the matching
+  // posterior and then the chamfer score (match.max_leaf_matches; about
+  // 370k poses on a 3-view frame of the default tree, the order of the
+  // method's K_PosHyp = 300k); 0 is the method (exemplar::MatchOptions'
+  // default). match.nms_above_leaves, which also bounds the traversal,
+  // stays off: it made tracking follow the turned pose on one of four
+  // held-out scenes (docs/exemplar.md §7).
   static GeneratorOptions DefaultGenerator() {
     GeneratorOptions g;
-    g.match.nms_above_leaves = true;
     g.match.max_leaf_matches = 10000;
     return g;
   }
