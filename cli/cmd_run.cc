@@ -195,7 +195,16 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
       Progress(std::to_string(summary.frames_without_person) + " frame(s) without a person blob, e.g.:");
       for (const std::string& n : summary.notes) Progress("  " + n);
     }
-    if (a->timing) std::cout << summary.seconds.ToTable(summary.frames);
+    if (a->timing) {
+      std::cout << summary.seconds.ToTable(summary.frames);
+      if (model.leaf_dts) {
+        char buf[160];
+        std::snprintf(buf, sizeof buf, "leaf DT cache: %lld of %zu leaves, %.0f MiB\n",
+                      static_cast<long long>(model.leaf_dts->built()), model.tree->level(model.tree->num_levels()).size(),
+                      model.leaf_dts->bytes() / 1048576.0);
+        std::cout << buf;
+      }
+    }
     if (!a->stage_k.empty()) std::cout << summary.stages.ToTable();
     if (!summary.adaptations.empty()) std::cout << OnlineAdaptationTable(summary.adaptations);
     if (!a->online.shape_out.empty()) Progress("wrote the adapted shape to " + a->online.shape_out.string());

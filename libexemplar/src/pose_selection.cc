@@ -33,6 +33,10 @@ const OrientedDistanceTransform& LeafDistanceTransforms::Get(std::uint32_t node)
   std::call_once(once_[i], [&] {
     cache_[i] = std::make_unique<OrientedDistanceTransform>(ExemplarDistanceTransform(
         tree_.points(tree_.nodes()[node]), bins_, tolerance_, truncation_, margin_));
+    built_.fetch_add(1, std::memory_order_relaxed);
+    bytes_.fetch_add(static_cast<std::int64_t>(cache_[i]->bins() + 1) * cache_[i]->roi().area() *
+                         static_cast<std::int64_t>(sizeof(float)),
+                     std::memory_order_relaxed);
   });
   return *cache_[i];
 }

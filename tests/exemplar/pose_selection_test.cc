@@ -216,10 +216,17 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
       for (std::uint32_t i : order) seen[k][i] = &dts.Get(first + i);
     });
   }
+  EXPECT_EQ(dts.built(), 0);
   go = true;
   for (auto& th : threads) th.join();
   for (std::uint32_t i = 0; i < n; ++i)
     for (int k = 1; k < kThreads; ++k) ASSERT_EQ(seen[k][i], seen[0][i]) << "leaf " << first + i << " thread " << k;
+  // Each leaf built once, however many threads asked; its channels' bytes counted.
+  EXPECT_EQ(dts.built(), static_cast<std::int64_t>(n));
+  std::int64_t bytes = 0;
+  for (std::uint32_t i = 0; i < n; ++i)
+    bytes += static_cast<std::int64_t>(seen[0][i]->bins() + 1) * seen[0][i]->roi().area() * 4;
+  EXPECT_EQ(dts.bytes(), bytes);
   for (std::uint32_t i = 0; i < n; i += 7) {
     const TreeNode& leaf = tree.nodes()[first + i];
     const OrientedDistanceTransform expected = ExemplarDistanceTransform(

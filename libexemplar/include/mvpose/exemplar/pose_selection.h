@@ -6,6 +6,7 @@
 #pragma once
 
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -33,6 +34,9 @@ class LeafDistanceTransforms {
   LeafDistanceTransforms(const ExemplarTree& tree, int orientation_bins, int tolerance_bins,
                          float truncation, int margin);
   const OrientedDistanceTransform& Get(std::uint32_t node) const;
+  // The DTs built so far and the bytes of their channels.
+  std::int64_t built() const { return built_.load(); }
+  std::int64_t bytes() const { return bytes_.load(); }
 
  private:
   const ExemplarTree& tree_;
@@ -41,6 +45,7 @@ class LeafDistanceTransforms {
   std::uint32_t first_leaf_;
   mutable std::vector<std::unique_ptr<OrientedDistanceTransform>> cache_;
   mutable std::unique_ptr<std::once_flag[]> once_;
+  mutable std::atomic<std::int64_t> built_{0}, bytes_{0};
 };
 
 // Target p(O | s+) (one log-normal over all exemplars) and non-target
