@@ -336,7 +336,8 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
   if (view.dt.empty()) throw std::invalid_argument("MatchView: the view has no distance transform");
 
   Traversal t{tree, view, likelihoods, options, LevelSubsample(tree, options), {}, observer, {}, {}};
-  t.stop_above_leaves = options.nms_above_leaves && kTreeLevels >= 2;
+  static_assert(kTreeLevels >= 2, "NMS above the leaves needs a level above them");
+  t.stop_above_leaves = options.nms_above_leaves;
   for (int l = 0; l < kTreeLevels; ++l) {
     t.log_tau[l] = likelihoods ? std::log(likelihoods->tau[l]) : 0.0;
     if (l + 1 < kTreeLevels) t.child_offsets[l] = ChildOffsets(options.grid_steps[l], options.grid_steps[l + 1]);
