@@ -198,10 +198,16 @@ CLI::App* AddRunCommand(CLI::App& app, Runner* run) {
     if (a->timing) {
       std::cout << summary.seconds.ToTable(summary.frames);
       if (model.leaf_dts) {
-        char buf[160];
-        std::snprintf(buf, sizeof buf, "leaf DT cache: %lld of %zu leaves, %.0f MiB\n",
-                      static_cast<long long>(model.leaf_dts->built()), model.tree->level(model.tree->num_levels()).size(),
-                      model.leaf_dts->bytes() / 1048576.0);
+        const exemplar::LeafDistanceTransforms& dts = *model.leaf_dts;
+        char buf[256];
+        const std::string bound =
+            dts.max_bytes() > 0 ? std::to_string(dts.max_bytes() / 1048576) + " MiB" : std::string("none");
+        std::snprintf(buf, sizeof buf,
+                      "leaf DT cache: %lld DTs built (%lld dropped) for %lld leaves; holds %.0f MiB, at most %.0f MiB; "
+                      "bound %s (memory.leaf_dt_cache_mib)\n",
+                      static_cast<long long>(dts.built()), static_cast<long long>(dts.dropped()),
+                      static_cast<long long>(dts.num_leaves()), dts.bytes() / 1048576.0, dts.peak_bytes() / 1048576.0,
+                      bound.c_str());
         std::cout << buf;
       }
     }

@@ -186,7 +186,8 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
     }
   }();
   const LeafDistanceTransforms leaf_dts(tree, build.view.orientation_bins, build.orientation_tolerance_bins,
-                                        build.dt_truncation, build.dt_margin);
+                                        build.dt_truncation, build.dt_margin,
+                                        LeafDistanceTransforms::DefaultMaxBytes());
 
   // Truth per view.
   std::vector<ViewTruth> truth(views.size());
@@ -230,7 +231,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
       }
     }
     const TreeNode& leaf = tree.nodes()[truth[v].leaf];
-    select_target.push_back(ChamferBi(tree.points(leaf), leaf_dts.Get(truth[v].leaf), views[v].true_location.x,
+    select_target.push_back(ChamferBi(tree.points(leaf), *leaf_dts.Get(truth[v].leaf), views[v].true_location.x,
                                       views[v].true_location.y, f.edges, f.dt, options.selection.crop_pixels)
                                 .total());
   }
@@ -342,7 +343,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
     tbb::parallel_for(std::size_t{0}, jobs.size(), [&](std::size_t j) {
       const ViewFeatures& f = *views[jobs[j].first].features;
       const LeafMatch& lm = last_matches[jobs[j].first][jobs[j].second];
-      scores[j] = ChamferBi(tree.points(tree.nodes()[lm.leaf]), leaf_dts.Get(lm.leaf), lm.x, lm.y, f.edges, f.dt,
+      scores[j] = ChamferBi(tree.points(tree.nodes()[lm.leaf]), *leaf_dts.Get(lm.leaf), lm.x, lm.y, f.edges, f.dt,
                             options.selection.crop_pixels)
                       .total();
     });
@@ -387,7 +388,7 @@ DensitySet TrainLikelihoods(const ExemplarTree& tree, const std::vector<Training
       for (int k = 0; k < 50 && !roots.empty(); ++k) {
         const auto n = static_cast<std::uint32_t>(tree.level_begin(kTreeLevels) + pick_leaf(rng));
         const cv::Point q = roots[pick_loc(rng)];
-        select_nontarget.push_back(ChamferBi(tree.points(tree.nodes()[n]), leaf_dts.Get(n), q.x, q.y, f.edges, f.dt,
+        select_nontarget.push_back(ChamferBi(tree.points(tree.nodes()[n]), *leaf_dts.Get(n), q.x, q.y, f.edges, f.dt,
                                              options.selection.crop_pixels)
                                        .total());
       }

@@ -4,41 +4,113 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <mutex>
 #include <stdexcept>
 #include <unordered_map>
+#include <utility>
 
 #include <tbb/parallel_for.h>
+#include <unistd.h>
 
 #include "mvpose/exemplar/chamfer.h"
 
 namespace mvpose::exemplar {
 
+struct LeafDistanceTransforms::Slot {
+  std::mutex mutex;  // guards dt; held while the DT is built
+  std::shared_ptr<const OrientedDistanceTransform> dt;
+  std::atomic<std::uint64_t> last_use{0};
+  std::atomic<std::int64_t> bytes{0};  // of dt, 0 when not cached
+};
+
 LeafDistanceTransforms::LeafDistanceTransforms(const ExemplarTree& tree, int orientation_bins,
-                                               int tolerance_bins, float truncation, int margin)
+                                               int tolerance_bins, float truncation, int margin,
+                                               std::int64_t max_bytes)
     : tree_(tree),
       bins_(orientation_bins),
       tolerance_(tolerance_bins),
       margin_(margin),
       truncation_(truncation),
-      first_leaf_(tree.level_begin(tree.num_levels())) {
-  const std::size_t n = tree.nodes().size() - first_leaf_;
-  cache_.resize(n);
-  once_ = std::make_unique<std::once_flag[]>(n);
+      first_leaf_(tree.level_begin(tree.num_levels())),
+      num_leaves_(tree.nodes().size() - first_leaf_),
+      slots_(std::make_unique<Slot[]>(num_leaves_)) {
+  set_max_bytes(max_bytes);
 }
 
-const OrientedDistanceTransform& LeafDistanceTransforms::Get(std::uint32_t node) const {
+LeafDistanceTransforms::~LeafDistanceTransforms() = default;
+
+void LeafDistanceTransforms::set_max_bytes(std::int64_t max_bytes) {
+  if (max_bytes < 0)
+    throw std::invalid_argument("LeafDistanceTransforms: max_bytes must be >= 0 (0 = no bound), got " +
+                                std::to_string(max_bytes));
+  max_bytes_.store(max_bytes);
+}
+
+std::int64_t LeafDistanceTransforms::DefaultMaxBytes() {
+  const long pages = sysconf(_SC_PHYS_PAGES);
+  const long page_size = sysconf(_SC_PAGESIZE);
+  if (pages <= 0 || page_size <= 0) return 0;
+  return static_cast<std::int64_t>(pages) * page_size / 4;
+}
+
+std::shared_ptr<const OrientedDistanceTransform> LeafDistanceTransforms::Get(std::uint32_t node) const {
   if (node < first_leaf_ || node >= tree_.nodes().size())
     throw std::out_of_range("LeafDistanceTransforms: node " + std::to_string(node) + " is not a leaf");
-  const std::size_t i = node - first_leaf_;
-  std::call_once(once_[i], [&] {
-    cache_[i] = std::make_unique<OrientedDistanceTransform>(ExemplarDistanceTransform(
-        tree_.points(tree_.nodes()[node]), bins_, tolerance_, truncation_, margin_));
-    built_.fetch_add(1, std::memory_order_relaxed);
-    bytes_.fetch_add(static_cast<std::int64_t>(cache_[i]->bins() + 1) * cache_[i]->roi().area() *
-                         static_cast<std::int64_t>(sizeof(float)),
-                     std::memory_order_relaxed);
-  });
-  return *cache_[i];
+  Slot& slot = slots_[node - first_leaf_];
+  std::shared_ptr<const OrientedDistanceTransform> dt;
+  bool grew = false;
+  {
+    std::lock_guard<std::mutex> lock(slot.mutex);
+    slot.last_use.store(clock_.fetch_add(1, std::memory_order_relaxed) + 1, std::memory_order_relaxed);
+    if (!slot.dt) {
+      slot.dt = std::make_shared<const OrientedDistanceTransform>(ExemplarDistanceTransform(
+          tree_.points(tree_.nodes()[node]), bins_, tolerance_, truncation_, margin_));
+      const std::int64_t b =
+          static_cast<std::int64_t>(slot.dt->bins() + 1) * slot.dt->roi().area() * std::int64_t{sizeof(float)};
+      slot.bytes.store(b, std::memory_order_relaxed);
+      const std::int64_t now = bytes_.fetch_add(b) + b;
+      std::int64_t peak = peak_bytes_.load(std::memory_order_relaxed);
+      while (now > peak && !peak_bytes_.compare_exchange_weak(peak, now)) {
+      }
+      built_.fetch_add(1, std::memory_order_relaxed);
+      grew = true;
+    }
+    dt = slot.dt;
+  }
+  const std::int64_t bound = max_bytes_.load(std::memory_order_relaxed);
+  if (grew && bound > 0 && bytes_.load() > bound) Shrink();
+  return dt;
+}
+
+void LeafDistanceTransforms::Shrink() const {
+  // One thread shrinks at a time; a thread that built a DT above the bound
+  // waits for it, so the bound is exceeded at most by one DT per thread.
+  std::lock_guard<std::mutex> shrinking(shrink_mutex_);
+  const std::int64_t bound = max_bytes_.load();
+  if (bound <= 0 || bytes_.load() <= bound) return;
+  const std::int64_t target = bound - bound / 4;
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> cached;  // (last use, slot)
+  // The first round skips DTs used since its snapshot (other threads go
+  // on using the cache meanwhile); the second drops in its order regardless.
+  for (int round = 0; round < 2 && bytes_.load() > target; ++round) {
+    cached.clear();
+    for (std::size_t i = 0; i < num_leaves_; ++i)
+      if (slots_[i].bytes.load(std::memory_order_relaxed) > 0)
+        cached.emplace_back(slots_[i].last_use.load(std::memory_order_relaxed), static_cast<std::uint32_t>(i));
+    std::sort(cached.begin(), cached.end());
+    for (const auto& [last_use, i] : cached) {
+      if (bytes_.load() <= target) break;
+      Slot& slot = slots_[i];
+      std::shared_ptr<const OrientedDistanceTransform> held;  // released outside the slot's lock
+      {
+        std::lock_guard<std::mutex> lock(slot.mutex);
+        if (!slot.dt || (round == 0 && slot.last_use.load(std::memory_order_relaxed) != last_use)) continue;
+        held = std::move(slot.dt);
+        bytes_.fetch_sub(slot.bytes.exchange(0));
+      }
+      dropped_.fetch_add(1, std::memory_order_relaxed);
+    }
+  }
 }
 
 const Density& SelectionLikelihoods::NonTarget(int top) const {
@@ -143,7 +215,7 @@ std::vector<PoseCandidate> ScoreLeafMatches(const ExemplarTree& tree, const View
   tbb::parallel_for(std::size_t{0}, matches.size(), [&](std::size_t i) {
     const LeafMatch& m = matches[i];
     const TreeNode& leaf = tree.nodes()[m.leaf];
-    scores[i] = ChamferBi(tree.points(leaf), leaf_dts.Get(m.leaf), m.x, m.y, view.edges, view.dt,
+    scores[i] = ChamferBi(tree.points(leaf), *leaf_dts.Get(m.leaf), m.x, m.y, view.edges, view.dt,
                           options.crop_pixels)
                     .total();
   });
@@ -303,7 +375,7 @@ std::vector<PoseCandidate> SelectFromLeafMatches(const ExemplarTree& tree, const
   st.leaf_matches = static_cast<std::int64_t>(pooled.size());
   const auto exact_score = [&](const Source& s, float forward, float* bi) {
     const LeafMatch& m = *s.match;
-    *bi = ChamferBi(forward, leaf_dts.Get(m.leaf), m.x, m.y, s.view->view->edges, options.crop_pixels).total();
+    *bi = ChamferBi(forward, *leaf_dts.Get(m.leaf), m.x, m.y, s.view->view->edges, options.crop_pixels).total();
     return LeafPoseLogPosterior(tree, m.leaf, *bi, likelihoods);
   };
   std::vector<RankedMatch> heap(pooled.size());

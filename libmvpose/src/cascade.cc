@@ -270,7 +270,8 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
     const PersonView& vj = frame.views[task.view];
     const exemplar::TreeNode& leaf = frame.tree->nodes()[task.leaf];
     const auto pts = frame.tree->points(leaf);
-    const exemplar::OrientedDistanceTransform& leaf_dt = frame.leaf_dts->Get(task.leaf);
+    const std::shared_ptr<const exemplar::OrientedDistanceTransform> leaf_dt_held = frame.leaf_dts->Get(task.leaf);
+    const exemplar::OrientedDistanceTransform& leaf_dt = *leaf_dt_held;
     struct Pixel {
       cv::Point q;
       float forward;

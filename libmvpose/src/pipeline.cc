@@ -120,6 +120,7 @@ std::vector<Field> Fields(PipelineConfig& c) {
       {"texture.orientation_speed", &c.texture.orientation_speed},
       {"texture.orientation_frames", &c.texture.orientation_frames},
       {"texture.orientation_max_angle_deg", &c.texture.orientation_max_angle_deg},
+      {"memory.leaf_dt_cache_mib", &c.leaf_dt_cache_mib},
       {"tracker.emission", Choice(&c.tracker.emission, {{"likelihood", TrackerOptions::Emission::kLikelihood},
                                                         {"probability", TrackerOptions::Emission::kProbability}})},
   };
@@ -189,6 +190,15 @@ std::map<std::string, std::string> PipelineConfig::Values() const {
   return out;
 }
 
+std::int64_t PipelineConfig::LeafDtCacheBytes() const {
+  if (leaf_dt_cache_mib < -1)
+    throw std::invalid_argument("configuration key \"memory.leaf_dt_cache_mib\": expected -1 (a quarter of the "
+                                "physical memory), 0 (no bound) or a size in MiB, got " +
+                                std::to_string(leaf_dt_cache_mib));
+  if (leaf_dt_cache_mib == -1) return exemplar::LeafDistanceTransforms::DefaultMaxBytes();
+  return std::int64_t{leaf_dt_cache_mib} * 1024 * 1024;
+}
+
 void PipelineConfig::Set(const std::string& key, const std::string& value) {
   for (const Field& f : Fields(*this)) {
     if (key == f.key) {
@@ -251,7 +261,7 @@ RecognitionModel RecognitionModel::FromTree(std::shared_ptr<const exemplar::Exem
   m.pose_space = std::make_shared<exemplar::PoseSpace>(m.build.pose_space, shape);
   m.leaf_dts = std::make_shared<exemplar::LeafDistanceTransforms>(
       *m.tree, m.build.view.orientation_bins, m.build.orientation_tolerance_bins, m.build.dt_truncation,
-      m.build.dt_margin);
+      m.build.dt_margin, exemplar::LeafDistanceTransforms::DefaultMaxBytes());
   return m;
 }
 
@@ -388,6 +398,7 @@ Recogniser::Recogniser(const RecognitionModel& model, const Calibration& calibra
     : model_(&model), calibration_(calibration), config_(std::move(config)) {
   config_.preprocess.exemplar_pixels_per_metre = model_->build.view.pixels_per_metre;
   config_.features.orientation_bins = model_->build.view.orientation_bins;
+  if (model_->leaf_dts) model_->leaf_dts->set_max_bytes(config_.LeafDtCacheBytes());
   preprocessor_ = std::make_unique<Preprocessor>(calibration_.cameras, config_.preprocess);
   generator_ = std::make_unique<ExemplarHypothesisGenerator>(config_.generator);
   exemplar_verifier_ = std::make_unique<ExemplarVerifier>(config_.exemplar_verifier);
@@ -405,6 +416,7 @@ void Recogniser::SetModel(const RecognitionModel& model) {
         "Recogniser::SetModel: the new tree has another exemplar scale or orientation binning than the current "
         "one (the pre-processing is set up for the current tree)");
   model_ = &model;
+  if (model_->leaf_dts) model_->leaf_dts->set_max_bytes(config_.LeafDtCacheBytes());
   render_->SetShape(model.shape);
   optimiser_->Reset(config_, model.shape);
 }

@@ -212,7 +212,7 @@ TEST(TrainLikelihoods, SelectionNonTargetIsTheScoreOfTypicalLeafMatches) {
     const std::uint32_t leaf = *tree.FindLeaf(v.true_key);
     for (const LeafMatch& lm : matches) {
       if (lm.leaf == leaf) continue;
-      scores.push_back(ChamferBi(tree.points(tree.nodes()[lm.leaf]), leaf_dts.Get(lm.leaf), lm.x, lm.y,
+      scores.push_back(ChamferBi(tree.points(tree.nodes()[lm.leaf]), *leaf_dts.Get(lm.leaf), lm.x, lm.y,
                                  v.features->edges, v.features->dt, f.training.selection.crop_pixels)
                            .total());
     }

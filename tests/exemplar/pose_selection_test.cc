@@ -203,7 +203,8 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
   const std::uint32_t first = tree.level_begin(4);
   const std::uint32_t n = std::min<std::uint32_t>(240, static_cast<std::uint32_t>(tree.nodes().size()) - first);
   constexpr int kThreads = 6;
-  std::vector<std::vector<const OrientedDistanceTransform*>> seen(kThreads, std::vector<const OrientedDistanceTransform*>(n));
+  std::vector<std::vector<std::shared_ptr<const OrientedDistanceTransform>>> seen(
+      kThreads, std::vector<std::shared_ptr<const OrientedDistanceTransform>>(n));
   std::atomic<bool> go{false};
   std::vector<std::thread> threads;
   for (int k = 0; k < kThreads; ++k) {
@@ -213,7 +214,7 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
       std::mt19937 r(100 + k);
       if (k % 2) std::shuffle(order.begin(), order.end(), r);  // half the threads in the same order: contention
       while (!go.load()) std::this_thread::yield();
-      for (std::uint32_t i : order) seen[k][i] = &dts.Get(first + i);
+      for (std::uint32_t i : order) seen[k][i] = dts.Get(first + i);
     });
   }
   EXPECT_EQ(dts.built(), 0);
@@ -227,6 +228,8 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
   for (std::uint32_t i = 0; i < n; ++i)
     bytes += static_cast<std::int64_t>(seen[0][i]->bins() + 1) * seen[0][i]->roi().area() * 4;
   EXPECT_EQ(dts.bytes(), bytes);
+  EXPECT_EQ(dts.peak_bytes(), bytes);
+  EXPECT_EQ(dts.dropped(), 0);  // no bound
   for (std::uint32_t i = 0; i < n; i += 7) {
     const TreeNode& leaf = tree.nodes()[first + i];
     const OrientedDistanceTransform expected = ExemplarDistanceTransform(
@@ -240,6 +243,111 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
   }
   EXPECT_THROW(dts.Get(0), std::out_of_range);
   EXPECT_THROW(dts.Get(static_cast<std::uint32_t>(tree.nodes().size())), std::out_of_range);
+}
+
+namespace {
+
+bool SameDt(const OrientedDistanceTransform& a, const OrientedDistanceTransform& b) {
+  if (a.roi() != b.roi() || a.bins() != b.bins() || a.truncation() != b.truncation()) return false;
+  for (int c = 0; c < a.bins(); ++c)
+    if (cv::norm(a.Channel(c), b.Channel(c), cv::NORM_INF) != 0.0) return false;
+  return cv::norm(a.Combined(), b.Combined(), cv::NORM_INF) == 0.0;
+}
+
+std::int64_t DtBytes(const OrientedDistanceTransform& dt) {
+  return static_cast<std::int64_t>(dt.bins() + 1) * dt.roi().area() * std::int64_t{sizeof(float)};
+}
+
+}  // namespace
+
+TEST(LeafDistanceTransforms, BoundedCacheDropsTheLeastRecentlyUsedAndRebuildsThemIdentically) {
+  const TinyTree& t = Tiny();
+  const ExemplarTree& tree = *t.tree;
+  const TreeBuildOptions& o = t.options;
+  const std::uint32_t first = tree.level_begin(4);
+  const std::uint32_t n = std::min<std::uint32_t>(120, static_cast<std::uint32_t>(tree.nodes().size()) - first);
+  ASSERT_GE(n, 60u);
+  std::vector<OrientedDistanceTransform> expected;
+  std::int64_t largest = 0, all = 0;
+  for (std::uint32_t i = 0; i < n; ++i) {
+    expected.push_back(ExemplarDistanceTransform(tree.points(tree.nodes()[first + i]), o.view.orientation_bins,
+                                                 o.orientation_tolerance_bins, o.dt_truncation, o.dt_margin));
+    largest = std::max(largest, DtBytes(expected.back()));
+    all += DtBytes(expected.back());
+  }
+  // Room for about a fifth of the leaves.
+  const std::int64_t bound = all / 5;
+  ASSERT_GT(bound, 4 * largest);
+  LeafDistanceTransforms dts(tree, o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation,
+                             o.dt_margin, bound);
+  EXPECT_EQ(dts.max_bytes(), bound);
+
+  // One thread: the bound holds after every Get, and what is handed out
+  // equals the exemplar's DT, also when a dropped leaf is asked for again.
+  const std::shared_ptr<const OrientedDistanceTransform> kept = dts.Get(first);
+  for (int pass = 0; pass < 2; ++pass) {
+    for (std::uint32_t i = 0; i < n; ++i) {
+      const std::shared_ptr<const OrientedDistanceTransform> dt = dts.Get(first + i);
+      ASSERT_TRUE(SameDt(*dt, expected[i])) << "pass " << pass << " leaf " << first + i;
+      ASSERT_LE(dts.bytes(), bound) << "pass " << pass << " leaf " << first + i;
+    }
+  }
+  EXPECT_LE(dts.peak_bytes(), bound + largest);
+  EXPECT_GT(dts.dropped(), 0);
+  // The second pass found its leaves dropped by the first (the cache holds
+  // a fifth of them), so it built them again.
+  EXPECT_GT(dts.built(), static_cast<std::int64_t>(n) + n / 2);
+  // A DT handed out before it was dropped stays valid with its holder.
+  EXPECT_TRUE(SameDt(*kept, expected[0]));
+
+  // Least recently used: a leaf asked for again just before the cache
+  // overflows survives the shrink; the leaves not asked for since go first.
+  LeafDistanceTransforms lru(tree, o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation,
+                             o.dt_margin, bound);
+  std::uint32_t filled = 0;
+  std::int64_t sum = 0;
+  while (filled < n && sum + DtBytes(expected[filled]) <= bound) sum += DtBytes(expected[filled++]);
+  ASSERT_GE(filled, 4u);
+  ASSERT_LT(filled, n);
+  for (std::uint32_t i = 0; i < filled; ++i) lru.Get(first + i);
+  EXPECT_EQ(lru.dropped(), 0);
+  EXPECT_EQ(lru.bytes(), sum);
+  lru.Get(first);                 // the oldest becomes the newest
+  lru.Get(first + filled);        // over the bound: shrinks to 3/4 of it
+  EXPECT_GT(lru.dropped(), 0);
+  EXPECT_LE(lru.bytes(), bound - bound / 4);
+  const std::int64_t built = lru.built();
+  lru.Get(first);                 // still cached: not built again
+  lru.Get(first + filled);
+  EXPECT_EQ(lru.built(), built);
+  lru.Get(first + 1);             // the least recently used one was dropped
+  EXPECT_EQ(lru.built(), built + 1);
+
+  // Several threads over a bounded cache: the same DTs, the bound exceeded
+  // at most by what the threads hold.
+  constexpr int kThreads = 4;
+  LeafDistanceTransforms shared(tree, o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation,
+                                o.dt_margin, bound);
+  std::atomic<int> wrong{0};
+  std::vector<std::thread> threads;
+  for (int k = 0; k < kThreads; ++k) {
+    threads.emplace_back([&, k] {
+      std::mt19937 r(300 + k);
+      std::uniform_int_distribution<std::uint32_t> pick(0, n - 1);
+      for (int j = 0; j < 400; ++j) {
+        const std::uint32_t i = pick(r);
+        if (!SameDt(*shared.Get(first + i), expected[i])) ++wrong;
+      }
+    });
+  }
+  for (auto& th : threads) th.join();
+  EXPECT_EQ(wrong.load(), 0);
+  EXPECT_GT(shared.dropped(), 0);
+  EXPECT_LE(shared.peak_bytes(), bound + kThreads * largest);
+  EXPECT_LE(shared.bytes(), bound + kThreads * largest);
+
+  EXPECT_THROW(dts.set_max_bytes(-1), std::invalid_argument);
+  EXPECT_GT(LeafDistanceTransforms::DefaultMaxBytes(), 0);
 }
 
 // ------------------------------------------------------------ scoring and selection

@@ -275,6 +275,53 @@ TEST(Cascade, TwinTestTurnsATurnedPoseBackToTheTruth) {
   EXPECT_EQ(turned_back, frames);
 }
 
+TEST(Cascade, ABoundedLeafDtCacheGivesTheSameRankingAsAnUnboundedOne) {
+  // The leaf DTs are rebuilt identically after they are dropped, so the
+  // whole cascade ranks the same with a cache far smaller than one frame
+  // needs (memory.leaf_dt_cache_mib = 1) as without a bound.
+  const Fixture& fx = Clean();
+  auto rank = [&](int mib, std::int64_t* dropped) {
+    RecognitionModel model = *fx.model;  // a cache of its own
+    model.leaf_dts = std::make_shared<exemplar::LeafDistanceTransforms>(
+        *model.tree, model.build.view.orientation_bins, model.build.orientation_tolerance_bins,
+        model.build.dt_truncation, model.build.dt_margin);
+    PipelineConfig config = FastConfig();
+    config.Set("memory.leaf_dt_cache_mib", std::to_string(mib));
+    Recogniser rec(model, fx.dataset->calibration(), config);
+    EXPECT_EQ(model.leaf_dts->max_bytes(), std::int64_t{mib} * 1024 * 1024);
+    std::vector<cv::Mat> masks;
+    for (int c = 0; c < fx.dataset->NumCameras(); ++c) masks.push_back(fx.dataset->LoadMask(c, 0));
+    const FramePreprocessing pre = rec.PreprocessWithMasks(0, fx.dataset->LoadFrame(0), masks);
+    EXPECT_EQ(pre.blobs.size(), 1u);
+    if (pre.blobs.empty()) return std::vector<Hypothesis>{};
+    const PersonFrame frame = rec.MakePersonFrame(0, rec.MakeViews(pre.blobs[0]), pre.blobs[0]);
+    StageTimings timings;
+    std::vector<Hypothesis> ranked = rec.RecognisePerson(frame, &timings, {}, 0);
+    *dropped = model.leaf_dts->dropped();
+    // Every DT built above the bound shrank the cache before its Get returned.
+    if (mib > 0) {
+      EXPECT_LE(model.leaf_dts->bytes(), model.leaf_dts->max_bytes());
+    }
+    return ranked;
+  };
+  std::int64_t dropped_unbounded = 0, dropped_bounded = 0;
+  const std::vector<Hypothesis> unbounded = rank(0, &dropped_unbounded);
+  const std::vector<Hypothesis> bounded = rank(1, &dropped_bounded);
+  EXPECT_EQ(dropped_unbounded, 0);
+  EXPECT_GT(dropped_bounded, 0);  // the bound was reached
+  ASSERT_FALSE(unbounded.empty());
+  ASSERT_EQ(bounded.size(), unbounded.size());
+  for (std::size_t i = 0; i < unbounded.size(); ++i) {
+    EXPECT_EQ(bounded[i].log_score, unbounded[i].log_score) << "rank " << i;
+    EXPECT_EQ(bounded[i].log_exemplar, unbounded[i].log_exemplar) << "rank " << i;
+    EXPECT_EQ(bounded[i].log_selection, unbounded[i].log_selection) << "rank " << i;
+    EXPECT_EQ(bounded[i].pose.vector(), unbounded[i].pose.vector()) << "rank " << i;
+  }
+  PipelineConfig bad;
+  bad.Set("memory.leaf_dt_cache_mib", "-2");
+  EXPECT_THROW({ Recogniser rec(*fx.model, fx.dataset->calibration(), bad); }, std::invalid_argument);
+}
+
 TEST(Training, RenderingClassesAlsoLearnFromLocallyOptimisedPoses) {
   const Fixture& fx = Clean();
   RecognitionModel model = RecognitionModel::FromTree(fx.model->tree, fx.shape);

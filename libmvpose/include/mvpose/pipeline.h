@@ -78,6 +78,14 @@ struct PipelineConfig {
   // likelihoods hold texture classes): rho of (A5), the frames learned
   // before it counts, alpha and sigma_0^2 of (A2)/(A3).
   TextureCueOptions texture;
+  // Bound of the leaf exemplars' DT cache in MiB (RecognitionModel::leaf_dts,
+  // exemplar::LeafDistanceTransforms): -1 = a quarter of the physical
+  // memory, 0 = no bound. The results do not depend on it (a dropped DT is
+  // rebuilt identically when needed again); a bound below what a frame
+  // touches costs the time of rebuilding (docs/performance.md).
+  int leaf_dt_cache_mib = -1;
+  // The bound in bytes that leaf_dt_cache_mib means on this machine.
+  std::int64_t LeafDtCacheBytes() const;
 
   // The keys Set() and FromJson() accept, each with its current value.
   std::map<std::string, std::string> Values() const;
@@ -95,7 +103,9 @@ struct RecognitionModel {
   std::shared_ptr<const exemplar::ExemplarTree> tree;
   std::shared_ptr<const exemplar::PoseSpace> pose_space;
   exemplar::TreeBuildOptions build;
-  std::shared_ptr<const exemplar::LeafDistanceTransforms> leaf_dts;
+  // Shared by copies of the model; its bound is set by the Recogniser
+  // from PipelineConfig::leaf_dt_cache_mib.
+  std::shared_ptr<exemplar::LeafDistanceTransforms> leaf_dts;
   exemplar::DensitySet likelihoods;
   std::optional<exemplar::MatchLikelihoods> match;
   std::optional<exemplar::SelectionLikelihoods> selection;

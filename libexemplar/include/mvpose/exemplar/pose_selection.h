@@ -28,24 +28,56 @@
 namespace mvpose::exemplar {
 
 // Lazily computed, cached DTs of the tree's leaf exemplars (for the reverse
-// chamfer term). Thread-safe.
+// chamfer term). Thread-safe: a leaf asked for by several threads at once is
+// built once.
+//
+// The cache can be bounded (max_bytes > 0): when a new DT takes the bytes of
+// the cached channels above the bound, the least recently used DTs are
+// dropped until the cache holds at most 3/4 of it, and a dropped DT is
+// rebuilt, identical, when it is asked for again. A DT handed out stays
+// valid while its holder keeps the pointer, so the memory in use can exceed
+// the bound by the DTs that threads hold at that moment (one or two each).
+// All leaves of the default tree take about 4.8 GiB (docs/performance.md).
 class LeafDistanceTransforms {
  public:
   LeafDistanceTransforms(const ExemplarTree& tree, int orientation_bins, int tolerance_bins,
-                         float truncation, int margin);
-  const OrientedDistanceTransform& Get(std::uint32_t node) const;
-  // The DTs built so far and the bytes of their channels.
+                         float truncation, int margin, std::int64_t max_bytes = 0);
+  ~LeafDistanceTransforms();
+  LeafDistanceTransforms(const LeafDistanceTransforms&) = delete;
+  LeafDistanceTransforms& operator=(const LeafDistanceTransforms&) = delete;
+
+  // Throws std::out_of_range for a node that is not a leaf.
+  std::shared_ptr<const OrientedDistanceTransform> Get(std::uint32_t node) const;
+
+  // The bound in bytes (0 = none); may be changed at any time, from any
+  // thread (a lower bound takes effect at the next DT built).
+  void set_max_bytes(std::int64_t max_bytes);
+  // The default bound: a quarter of the machine's physical memory (0, no
+  // bound, where it cannot be read).
+  static std::int64_t DefaultMaxBytes();
+  std::int64_t max_bytes() const { return max_bytes_.load(); }
+  // DTs built so far (a rebuilt one counts again), dropped so far, and the
+  // bytes of the channels the cache holds now (and at most, so far).
   std::int64_t built() const { return built_.load(); }
+  std::int64_t dropped() const { return dropped_.load(); }
   std::int64_t bytes() const { return bytes_.load(); }
+  std::int64_t peak_bytes() const { return peak_bytes_.load(); }
+  std::int64_t num_leaves() const { return static_cast<std::int64_t>(num_leaves_); }
 
  private:
+  struct Slot;
+  void Shrink() const;
+
   const ExemplarTree& tree_;
   int bins_, tolerance_, margin_;
   float truncation_;
   std::uint32_t first_leaf_;
-  mutable std::vector<std::unique_ptr<OrientedDistanceTransform>> cache_;
-  mutable std::unique_ptr<std::once_flag[]> once_;
-  mutable std::atomic<std::int64_t> built_{0}, bytes_{0};
+  std::size_t num_leaves_;
+  std::unique_ptr<Slot[]> slots_;
+  mutable std::mutex shrink_mutex_;
+  mutable std::atomic<std::uint64_t> clock_{0};
+  std::atomic<std::int64_t> max_bytes_{0};
+  mutable std::atomic<std::int64_t> built_{0}, dropped_{0}, bytes_{0}, peak_bytes_{0};
 };
 
 // Target p(O | s+) (one log-normal over all exemplars) and non-target
