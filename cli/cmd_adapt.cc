@@ -48,6 +48,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     bool twins = false;
     std::string overlay;
     int overlay_height = 360;
+    double penalty_weight = adapt::ShapeAdaptationOptions{}.mu_penalty;
     int threads = 0;
   };
   auto a = std::make_shared<Args>();
@@ -92,6 +93,11 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
   cmd->add_option("--overlay-height", a->overlay_height, "Height of each view in the overlays (pixels)")
       ->capture_default_str()
       ->check(CLI::Range(64, 4000));
+  cmd->add_option("--penalty-weight", a->penalty_weight,
+                  "mu of (S1b): the weight of the penalties E_p (the anthropometric prior on the shape and the "
+                  "joint limits on the poses)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
 
   *run = [a]() {
@@ -122,6 +128,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     options.poses_source = a->poses;
     options.shape.seed = a->seed;
     options.shape.optimizer = adapt::ParseShapeOptimizer(a->optimizer);
+    options.shape.mu_penalty = a->penalty_weight;
     Progress(dataset.Summary());
     const AdaptResult r = AdaptDatasetShape(dataset, poses, options, [](const std::string& stage, int done, int total) {
       ProgressBar(stage, done, total);
