@@ -49,6 +49,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     std::string overlay;
     int overlay_height = 360;
     double penalty_weight = adapt::ShapeAdaptationOptions{}.mu_penalty;
+    int iterations = adapt::ShapeAdaptationOptions{}.max_iterations;
     int threads = 0;
   };
   auto a = std::make_shared<Args>();
@@ -98,6 +99,11 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
                   "joint limits on the poses)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--iterations", a->iterations,
+                  "niterGlobal: the optimiser's iterations over all levels of D_vertex (smd; the evaluation budget "
+                  "of lbfgs)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   cmd->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str();
 
   *run = [a]() {
@@ -129,6 +135,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     options.shape.seed = a->seed;
     options.shape.optimizer = adapt::ParseShapeOptimizer(a->optimizer);
     options.shape.mu_penalty = a->penalty_weight;
+    options.shape.max_iterations = a->iterations;
     Progress(dataset.Summary());
     const AdaptResult r = AdaptDatasetShape(dataset, poses, options, [](const std::string& stage, int done, int total) {
       ProgressBar(stage, done, total);

@@ -33,10 +33,17 @@ struct PipelineConfig {
   // The reference values, except N_VoxelThresh: 5000 voxels (0.33 m^3) is
   // above the visual hull of one person carved from 3 views here (1500 -
   // 4000 voxels), so the default is 1000 voxels (0.067 m^3, the volume of a
-  // 65 kg body: no person's hull is smaller).
+  // 65 kg body: no person's hull is smaller). And the foreground masks are
+  // closed with an elliptic kernel of 2.6 % of the image height
+  // (preprocess.background.closing_fraction; the method has no closing):
+  // without it the carving cut light-shirted subjects into pieces below the
+  // voxel minimum, and the person was found in 94 instead of 231 of 240
+  // held-out person-frames (docs/preprocessing.md §1). Tree training keeps
+  // 0 (TreeTrainingOptions::DefaultConfig).
   static PreprocessOptions DefaultPreprocess() {
     PreprocessOptions p;
     p.blobs.min_voxels = 1000;
+    p.background.closing_fraction = 0.026;
     return p;
   }
   // Matching: with the learned thresholds the traversal passes most good

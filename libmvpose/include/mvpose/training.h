@@ -31,7 +31,17 @@ struct TreeTrainingOptions {
   std::filesystem::path shared_dir;
   std::filesystem::path work_dir;   // empty = a temporary folder, removed afterwards
   bool use_true_masks = false;      // the dataset's masks instead of background subtraction
-  PipelineConfig config;
+  // The recogniser's configuration during training: PipelineConfig's
+  // defaults but without the mask closing, the setting every tree's
+  // likelihoods were learned and measured with (with the closing the
+  // learned matching thresholds came out far more permissive;
+  // docs/preprocessing.md §1).
+  static PipelineConfig DefaultConfig() {
+    PipelineConfig c;
+    c.preprocess.background.closing_fraction = 0;
+    return c;
+  }
+  PipelineConfig config = DefaultConfig();
   exemplar::LikelihoodTrainingOptions likelihood;
   // Rendering-verification classes: per frame the truth and up to
   // render_target_per_frame correct cascade hypotheses are targets, up to
