@@ -50,6 +50,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     int overlay_height = 360;
     double penalty_weight = adapt::ShapeAdaptationOptions{}.mu_penalty;
     int iterations = adapt::ShapeAdaptationOptions{}.max_iterations;
+    double outline_weight = 0;
     int threads = 0;
   };
   auto a = std::make_shared<Args>();
@@ -99,6 +100,11 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
                   "joint limits on the poses)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--outline-weight", a->outline_weight,
+                  "Weight of E_o, the reverse contour term (an extension, 0 = off, the method): the distance from "
+                  "the person's silhouette outline to the model's rim (docs/adaptation.md §4)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--iterations", a->iterations,
                   "niterGlobal: the optimiser's iterations over all levels of D_vertex (smd; the evaluation budget "
                   "of lbfgs)")
@@ -136,6 +142,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     options.shape.optimizer = adapt::ParseShapeOptimizer(a->optimizer);
     options.shape.mu_penalty = a->penalty_weight;
     options.shape.max_iterations = a->iterations;
+    options.shape.objective.outline_weight = a->outline_weight;
     Progress(dataset.Summary());
     const AdaptResult r = AdaptDatasetShape(dataset, poses, options, [](const std::string& stage, int done, int total) {
       ProgressBar(stage, done, total);

@@ -144,6 +144,10 @@ CLI::App* AddExperimentCommand(CLI::App& app, Runner* run) {
                          "Consider at most this many frames of the training part (evenly spread; 0 = all)")
       ->capture_default_str();
   adaptation->add_option("--seed", b->options.seed, "Seed of the selection and the optimiser")->capture_default_str();
+  adaptation->add_option("--outline-weight", b->options.outline_weight,
+                         "Weight of E_o, the reverse contour term, in every fit (`mvpose adapt --outline-weight`)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   adaptation->add_flag("--twins", b->options.twins,
                        "Front/back test at every adaptation (`mvpose adapt --twins`; with --online also on-line)");
   adaptation->add_flag("--no-recover", b->no_recover, "Steps 1-2 only (no recovery of the test parts)");

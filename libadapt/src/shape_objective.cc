@@ -143,6 +143,8 @@ bool ShapeObjectiveOptions::IsValid(std::string* why) const {
     return fail("texture_weight must be >= 0");
   if (!(std::isfinite(penalty_weight) && penalty_weight >= 0))
     return fail("penalty_weight must be >= 0");
+  if (!(std::isfinite(outline_weight) && outline_weight >= 0))
+    return fail("outline_weight must be >= 0");
   if (!(texture_min_cos >= 0 && texture_min_cos < 1))
     return fail("texture_min_cos must be in [0, 1)");
   if (!(std::isfinite(resample_tolerance) && resample_tolerance >= 0)) {
@@ -337,7 +339,7 @@ double ShapeObjective::Impl::Evaluate(const Eigen::VectorXd& q, Eigen::VectorXd*
 
   std::vector<sq::PosedBody> bodies(num_frames);
   std::vector<FrameAccumulator> acc(num_frames);
-  std::vector<double> frame_contour(num_frames, 0.0);
+  std::vector<double> frame_contour(num_frames, 0.0), frame_outline(num_frames, 0.0);
   const double inv_pairs = 1.0 / (static_cast<double>(num_frames) * std::max(1, num_views));
 
   // E_s (S2) and its d/dX, per frame.
@@ -352,36 +354,93 @@ double ShapeObjective::Impl::Evaluate(const Eigen::VectorXd& q, Eigen::VectorXd*
       const std::vector<RimVertex>& rim = rims[i].per_view[c];
       if (rim.empty()) {
         sum_views += view.truncation;
+        if (options.outline_weight > 0 && !frames[i].views[c].outline.empty()) frame_outline[i] += view.truncation;
         continue;
       }
       const double inv_n = 1.0 / static_cast<double>(rim.size());
       double sum = 0;
-      for (const RimVertex& rv : rim) {
+      // Per rim vertex: its point, its DT index and d E / d pixel of the
+      // terms that see it (E_s, and E_o below), for one Jacobian pass.
+      struct RimPoint {
+        Eigen::Vector3d X;
+        Eigen::Vector2d index;
+        Eigen::Vector2d d_e_d_pixel = Eigen::Vector2d::Zero();
+        bool projected = false;
+      };
+      std::vector<RimPoint> points(rim.size());
+      for (std::size_t k = 0; k < rim.size(); ++k) {
+        const RimVertex& rv = rim[k];
         const sq::SuperquadricParams& s = shape.OfPart(static_cast<sq::Part>(rv.part));
         const Eigen::Vector2d& uv =
             model->Vertices(sq::TypeOf(static_cast<sq::Part>(rv.part))).sampling.uv[rv.index];
-        const Eigen::Vector3d X =
-            body.world_from_primitive[rv.part] * primitive_point(rv.part, rv.index, s, uv);
+        RimPoint& rp = points[k];
+        rp.X = body.world_from_primitive[rv.part] * primitive_point(rv.part, rv.index, s, uv);
         Eigen::Vector2d pixel;
-        if (!camera.Project(X, &pixel)) {
+        if (!camera.Project(rp.X, &pixel)) {
           sum += view.truncation;
           continue;
         }
+        rp.projected = true;
+        rp.index = view.ToIndex(pixel);
         Eigen::Vector2d d_dt_d_pixel;
         sum += view.Lookup(pixel, want_gradient ? &d_dt_d_pixel : nullptr);
-        if (!want_gradient || d_dt_d_pixel.isZero(0)) continue;
-        // (S4)/(S5): J_c J_P, then the vertex Jacobians via the accumulator.
-        const Eigen::Vector3d d_e_d_x =
-            (inv_pairs * inv_n) * (camera.ProjectionJacobian(X).transpose() * d_dt_d_pixel);
-        acc[i].Add(body, rv.part, s, uv, X, d_e_d_x);
+        if (want_gradient) rp.d_e_d_pixel = inv_n * d_dt_d_pixel;
       }
       sum_views += sum * inv_n;
+      // E_o: each outline point's distance to the nearest projected rim
+      // vertex (DT pixels, truncated), averaged over the outline points.
+      const std::vector<Eigen::Vector2f>& outline = frames[i].views[c].outline;
+      if (options.outline_weight > 0 && !outline.empty()) {
+        const double tau = view.truncation;
+        const double inv_o = 1.0 / static_cast<double>(outline.size());
+        double sum_o = 0;
+        for (const Eigen::Vector2f& o : outline) {
+          const Eigen::Vector2d od = o.cast<double>();
+          double best = tau * tau;
+          int nearest = -1;
+          for (std::size_t k = 0; k < points.size(); ++k) {
+            if (!points[k].projected) continue;
+            const double d2 = (points[k].index - od).squaredNorm();
+            if (d2 < best) {
+              best = d2;
+              nearest = static_cast<int>(k);
+            }
+          }
+          if (nearest < 0) {
+            sum_o += tau;
+            continue;
+          }
+          const double d = std::sqrt(best);
+          sum_o += d;
+          if (want_gradient && d > 0) {
+            // d index / d pixel = scale.
+            points[nearest].d_e_d_pixel +=
+                (options.outline_weight * inv_o * view.scale / d) * (points[nearest].index - od);
+          }
+        }
+        frame_outline[i] += sum_o * inv_o;
+      }
+      if (!want_gradient) continue;
+      // (S4)/(S5): J_c J_P, then the vertex Jacobians via the accumulator.
+      for (std::size_t k = 0; k < rim.size(); ++k) {
+        const RimPoint& rp = points[k];
+        if (!rp.projected || rp.d_e_d_pixel.isZero(0)) continue;
+        const RimVertex& rv = rim[k];
+        const sq::SuperquadricParams& s = shape.OfPart(static_cast<sq::Part>(rv.part));
+        const Eigen::Vector2d& uv =
+            model->Vertices(sq::TypeOf(static_cast<sq::Part>(rv.part))).sampling.uv[rv.index];
+        const Eigen::Vector3d d_e_d_x =
+            inv_pairs * (camera.ProjectionJacobian(rp.X).transpose() * rp.d_e_d_pixel);
+        acc[i].Add(body, rv.part, s, uv, rp.X, d_e_d_x);
+      }
     }
     frame_contour[i] = sum_views;
   });
-  double contour = 0;
+  double contour = 0, outline = 0;
   for (double v : frame_contour) contour += v;
+  for (double v : frame_outline) outline += v;
   contour *= inv_pairs;
+  outline *= inv_pairs;
 
   // E_t (S7) and (S8); it couples the frames, so it runs over the vertices,
   // in fixed chunks (each with its own accumulators, merged in order: the
@@ -466,9 +525,11 @@ double ShapeObjective::Impl::Evaluate(const Eigen::VectorXd& q, Eigen::VectorXd*
   const double shape_penalty = ShapePenalty(options.shape_prior, shape.AsVector(),
                                             want_gradient ? &shape_penalty_gradient : nullptr);
 
-  const double total = contour + lambda * texture + mu * (pose_penalty + shape_penalty);
+  const double total =
+      contour + options.outline_weight * outline + lambda * texture + mu * (pose_penalty + shape_penalty);
   if (terms != nullptr) {
     terms->contour = contour;
+    terms->outline = outline;
     terms->texture = texture;
     terms->pose_penalty = pose_penalty;
     terms->shape_penalty = shape_penalty;

@@ -132,6 +132,7 @@ bool AdaptationFrameOptions::IsValid(std::string* why) const {
     return Fail(why, "colour_blur_sigma must be >= 0");
   }
   if (colour_box < 1) return Fail(why, "colour_box must be >= 1");
+  if (outline_step < 0) return Fail(why, "outline_step must be >= 0 (0 = no outline)");
   if (!(std::isfinite(colour_scale) && colour_scale > 0)) return Fail(why, "colour_scale must be > 0");
   return true;
 }
@@ -229,6 +230,13 @@ adapt::AdaptationFrame AdaptationFrameBuilder::Build(int frame, const sq::FullBo
     adapt::AdaptationView& view = out.views.back();
     view.distance = adapt::MakeDistanceMap(&camera, edge_mask, crop.scaled_roi.tl(), scale,
                                            options_.features.dt_truncation);
+    if (options_.outline_step > 0) {
+      std::vector<std::vector<cv::Point>> contours;
+      cv::findContours(crop.mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+      for (const std::vector<cv::Point>& contour : contours)
+        for (std::size_t k = 0; k < contour.size(); k += static_cast<std::size_t>(options_.outline_step))
+          view.outline.emplace_back(static_cast<float>(contour[k].x), static_cast<float>(contour[k].y));
+    }
     if (with_colour) {
       cv::Mat smooth = crop.colour;
       if (options_.colour_blur_sigma > 0) {

@@ -69,6 +69,7 @@ bool AdaptationExperimentOptions::IsValid(std::string* why) const {
   if (random_repetitions < 1) return fail("random_repetitions must be >= 1");
   if (online && !online_options.IsValid(why)) return false;
   if (max_candidate_frames < 0) return fail("max_candidate_frames must be >= 0");
+  if (!(std::isfinite(outline_weight) && outline_weight >= 0)) return fail("outline_weight must be >= 0");
   return true;
 }
 
@@ -164,6 +165,7 @@ AdaptationExperimentReport RunAdaptationExperiment(const RecognitionModel& gener
       ao.selection.seed = options.seed + static_cast<std::uint32_t>(repetition);
       ao.shape.seed = options.seed + static_cast<std::uint32_t>(repetition);
       ao.shape.optimizer = optimizer;
+      ao.shape.objective.outline_weight = options.outline_weight;
       ao.twins = options.twins;
       ao.poses_source = generic_file.string();
       say(tag + "step 2: adapting (" + label + ")");

@@ -195,6 +195,59 @@ TEST_F(ShapeObjectiveFixture, FullObjectiveGradientMatchesCentralDifferences) {
   EXPECT_GT((g_all - g_no_texture).cwiseAbs().maxCoeff(), 0.05 * g_all.cwiseAbs().maxCoeff());
 }
 
+TEST_F(ShapeObjectiveFixture, OutlineGradientMatchesCentralDifferences) {
+  // E_s + w_o E_o: the reverse term's gradient goes through each outline
+  // point's nearest rim vertex.
+  ShapeObjectiveOptions o;
+  o.vertex_spacing = 0.04;
+  o.texture_weight = 0;
+  o.penalty_weight = 0;
+  o.outline_weight = 1.5;
+  ShapeObjective objective(scene_->frames, o);
+  ShapeObjectiveOptions o0 = o;
+  o0.outline_weight = 0;
+  ShapeObjective without(scene_->frames, o0);
+  std::mt19937 rng(testing::TestSeed() + 2);
+  for (int trial = 0; trial < 2; ++trial) {
+    const Eigen::VectorXd q = OffTruth(objective, &rng);
+    std::mt19937 subset_rng(trial), same_rng(trial);
+    objective.Linearize(q, trial == 1 ? &subset_rng : nullptr, 1.0 / 3);
+    without.Linearize(q, trial == 1 ? &same_rng : nullptr, 1.0 / 3);
+    ShapeObjectiveTerms terms, terms0;
+    objective.Evaluate(q, nullptr, &terms);
+    without.Evaluate(q, nullptr, &terms0);
+    EXPECT_GT(terms.outline, 1.0);
+    EXPECT_EQ(terms0.outline, 0.0);  // off: not computed
+    EXPECT_EQ(terms.contour, terms0.contour);
+    EXPECT_NEAR(terms.total, terms.contour + 1.5 * terms.outline, 1e-9);
+    ExpectGradientMatches(objective, q, 1e-7, 1e-4, trial == 0 ? "E_o, all vertices" : "E_o, a third");
+    // The E_o part of the gradient is not negligible.
+    Eigen::VectorXd g, g0;
+    objective.Evaluate(q, &g);
+    without.Evaluate(q, &g0);
+    EXPECT_GT((g - g0).cwiseAbs().maxCoeff(), 0.1 * g.cwiseAbs().maxCoeff());
+  }
+}
+
+TEST_F(ShapeObjectiveFixture, OutlineTermChargesArmsShorterThanThePerson) {
+  // At the truth every outline point has a rim vertex near it; with the
+  // arms 25 % shorter the outline of the person's hands and forearms is
+  // left uncovered, which E_o charges for more than E_s does (the short
+  // arm's rim still lies mostly along the person's arm edges).
+  ShapeObjectiveOptions o;
+  o.vertex_spacing = 0.03;
+  o.outline_weight = 1;
+  ShapeObjective objective(scene_->frames, o);
+  sq::BodyShape short_arms = testing::TrueShape();
+  for (sq::PartType t : {sq::PartType::kUpperArm, sq::PartType::kLowerArm}) short_arms[t].a3 *= 0.75;
+  ShapeObjectiveTerms truth, shorter;
+  objective.EvaluateFull(objective.InitialParameters(testing::TrueShape()), &truth);
+  objective.EvaluateFull(objective.InitialParameters(short_arms), &shorter);
+  EXPECT_LT(truth.outline, 1.5);
+  EXPECT_GT(shorter.outline, 1.5 * truth.outline);
+  EXPECT_GT(shorter.outline - truth.outline, 1.5 * (shorter.contour - truth.contour));
+}
+
 TEST_F(ShapeObjectiveFixture, GradientBlocksArePartsOfTheFullGradient) {
   ShapeObjectiveOptions o;
   o.vertex_spacing = 0.05;

@@ -102,9 +102,13 @@ inline ShapeScene MakeShapeScene(const sq::BodyShape& shape,
       const sq::PixelRect roi =
           scene->BoundingRect(view).Expanded(margin).Intersect(view.ImageRect());
       cv::Mat1b edges(roi.height, roi.width, std::uint8_t{0});
-      for (const Eigen::Vector2i& p : scene->Outline(view, roi))
-        edges(p.y() - roi.y, p.x() - roi.x) = 255;
       adapt::AdaptationView v;
+      int k = 0;
+      for (const Eigen::Vector2i& p : scene->Outline(view, roi)) {
+        edges(p.y() - roi.y, p.x() - roi.x) = 255;
+        // Every second outline pixel is an outline point of E_o.
+        if (k++ % 2 == 0) v.outline.emplace_back(static_cast<float>(p.x() - roi.x), static_cast<float>(p.y() - roi.y));
+      }
       v.distance = adapt::MakeDistanceMap(&camera, edges, cv::Point(roi.x, roi.y), 1.0, truncation);
       cv::Mat1b silhouette(camera.height(), camera.width(), std::uint8_t{0});
       const sq::RoiImage<std::uint8_t> sil = scene->Silhouette(view, roi);

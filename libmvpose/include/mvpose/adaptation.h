@@ -27,6 +27,11 @@
 //   (the batch fit needs the same views in every frame); a camera that
 //   does not see the model gets a map without edges (the truncation
 //   everywhere: a constant, no gradient) and no colour.
+// - Outline (E_o, optional, an extension): the outer contours of the
+//   foreground in the region (cv::findContours), every outline_step-th
+//   point, in the DT's index coordinates. Other foreground in the region
+//   (passers-by, clutter) adds outline points far from the model, which
+//   E_o's truncation turns into a constant.
 // - Colour (E_t, optional): the crop over the same grid, Gaussian-smoothed
 //   (colour_blur_sigma), normalised by adapt::NormaliseColour (A1) and
 //   multiplied by colour_scale = 255, so that the channels sum to ~255 on
@@ -95,6 +100,10 @@ struct AdaptationFrameOptions {
   double colour_blur_sigma = 1.0;  // pixels of the DT grid; 0 = none
   int colour_box = 7;              // adapt::NormaliseColour's box (pixels of the DT grid)
   double colour_scale = 255.0;
+  // The person's silhouette outline for E_o (adapt::AdaptationView::
+  // outline): every outline_step-th point of the outer contours of the
+  // foreground in the region (DT grid pixels); 0 = none.
+  int outline_step = 2;
 
   bool IsValid(std::string* why = nullptr) const;
 };

@@ -79,6 +79,9 @@ struct AdaptationExperimentOptions {
   // The front/back test of every adaptation (AdaptOptions::twins; the
   // on-line run takes online_options.twins).
   bool twins = false;
+  // The weight of E_o in every fit (adapt::ShapeObjectiveOptions::
+  // outline_weight).
+  double outline_weight = adapt::ShapeObjectiveOptions{}.outline_weight;
 
   bool IsValid(std::string* why = nullptr) const;
 };

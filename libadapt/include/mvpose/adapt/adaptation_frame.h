@@ -7,6 +7,7 @@
 
 #include <vector>
 
+#include <Eigen/Core>
 #include <opencv2/core.hpp>
 
 #include "mvpose/adapt/contour_objective.h"
@@ -21,6 +22,10 @@ struct AdaptationView {
   // grid as distance.dt (index = scale * pixel - offset). Empty = this view
   // does not contribute to E_t.
   cv::Mat3f colour;
+  // Optional: the person's silhouette outline, points in the DT index
+  // coordinates of `distance` (for E_o, ShapeObjectiveOptions::
+  // outline_weight). Empty = this view does not contribute to E_o.
+  std::vector<Eigen::Vector2f> outline;
 };
 
 struct AdaptationFrame {

@@ -1,6 +1,6 @@
 // The batch shape + pose objective of the shape adaptation (method/adapt.md
 // B4, (S1b)-(S10)) over F frames x C views:
-//   E_obj = E_s + lambda E_t + mu E_p
+//   E_obj = E_s + lambda E_t + mu E_p  (+ w_o E_o, an extension)
 // on the parameter vector
 //   q = (q_shape (63, sq::BodyShape::AsVector() order), pi_1, ..., pi_F (25 each)).
 //
@@ -18,6 +18,16 @@
 //   a vertex seen once contributes 0. With lambda = 0, E_t is skipped (reported 0).
 // - E_p (S9): sum over frames of PosePenalty (Table A.1 boxes) plus the
 //   anthropometric ShapePenalty.
+// - E_o (an extension, weight outline_weight; 0 = off, the method): the
+//   reverse direction of E_s. Over the (frame, view) pairs whose view has
+//   an outline (AdaptationView::outline, the person's silhouette outline),
+//   the mean over the outline points of the DT-pixel distance to the
+//   nearest projected rim vertex of that pair, truncated at the map's
+//   truncation (a pair without rim vertices: the truncation). E_s alone
+//   lets a limb shorter than the person's lie along the person's own limb
+//   edges at no cost; E_o charges for the outline the model leaves
+//   uncovered. Gradient: through each outline point's nearest rim vertex
+//   (piecewise: exact where the nearest vertex does not change).
 //
 // Linearisation (method/adapt.md E.11): the vertices are equal-distance
 // samples (Q12) at spacing D_vertex of the shape at which the objective was
@@ -68,6 +78,7 @@ struct ShapeObjectiveOptions {
   double vertex_spacing = 0.06;
   double texture_weight = 0.003;  // lambda (S1b)
   double penalty_weight = 0.5;    // mu (S1b)
+  double outline_weight = 0;      // weight of E_o (an extension; 0 = the method)
   PoseBounds pose_bounds = PoseBounds::TableA1();
   ShapePrior shape_prior = ShapePrior::AnsurIIMale();
   // Rim choice and visibility test of the rim and texture vertices
@@ -98,10 +109,11 @@ struct ShapeObjectiveOptions {
 // The value of E_obj and its terms.
 struct ShapeObjectiveTerms {
   double contour = 0;        // E_s (DT pixels)
+  double outline = 0;        // E_o (DT pixels; 0 unless outline_weight > 0)
   double texture = 0;        // E_t
   double pose_penalty = 0;   // sum over frames of PosePenalty
   double shape_penalty = 0;  // ShapePenalty
-  double total = 0;          // E_s + lambda E_t + mu (pose_penalty + shape_penalty)
+  double total = 0;          // E_s + w_o E_o + lambda E_t + mu (pose_penalty + shape_penalty)
   int rim_vertices = 0;      // over all (frame, view) pairs
   int texture_vertices = 0;  // vertices in E_t
 };
