@@ -50,7 +50,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
     int overlay_height = 360;
     double penalty_weight = adapt::ShapeAdaptationOptions{}.mu_penalty;
     int iterations = adapt::ShapeAdaptationOptions{}.max_iterations;
-    double outline_weight = 0;
+    double outline_weight = adapt::ShapeObjectiveOptions{}.outline_weight;
     int threads = 0;
   };
   auto a = std::make_shared<Args>();
@@ -101,7 +101,7 @@ CLI::App* AddAdaptCommand(CLI::App& app, Runner* run) {
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--outline-weight", a->outline_weight,
-                  "Weight of E_o, the reverse contour term (an extension, 0 = off, the method): the distance from "
+                  "Weight of E_o, the reverse contour term (an extension; 0 = off, the method): the distance from "
                   "the person's silhouette outline to the model's rim (docs/adaptation.md §4)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);

@@ -99,6 +99,7 @@ TEST_F(ShapeObjectiveFixture, ContourTermEqualsContourObjectiveAtTheSampledShape
   o.vertex_spacing = 0.04;
   o.texture_weight = 0;
   o.penalty_weight = 0;
+  o.outline_weight = 0;  // E_s alone
   ShapeObjective objective(scene_->frames, o);
   std::mt19937 rng(testing::TestSeed());
   const Eigen::VectorXd q = OffTruth(objective, &rng);
@@ -139,6 +140,7 @@ TEST_F(ShapeObjectiveFixture, ContourGradientMatchesCentralDifferences) {
   o.vertex_spacing = 0.04;
   o.texture_weight = 0;
   o.penalty_weight = 0;
+  o.outline_weight = 0;  // E_s alone
   ShapeObjective objective(scene_->frames, o);
   std::mt19937 rng(testing::TestSeed());
   for (int trial = 0; trial < 2; ++trial) {
@@ -161,6 +163,7 @@ TEST_F(ShapeObjectiveFixture, FullObjectiveGradientMatchesCentralDifferences) {
   o.vertex_spacing = 0.04;
   o.texture_weight = 0.05;
   o.penalty_weight = 0.5;
+  o.outline_weight = 0;  // the method's terms (E_o: OutlineGradientMatchesCentralDifferences)
   ShapeObjective objective(scene_->frames, o);
   ASSERT_TRUE(objective.has_texture());
   std::mt19937 rng(testing::TestSeed() + 1);

@@ -18,7 +18,7 @@
 //   a vertex seen once contributes 0. With lambda = 0, E_t is skipped (reported 0).
 // - E_p (S9): sum over frames of PosePenalty (Table A.1 boxes) plus the
 //   anthropometric ShapePenalty.
-// - E_o (an extension, weight outline_weight; 0 = off, the method): the
+// - E_o (an extension, weight outline_weight, default 1; 0 = off, the method): the
 //   reverse direction of E_s. Over the (frame, view) pairs whose view has
 //   an outline (AdaptationView::outline, the person's silhouette outline),
 //   the mean over the outline points of the DT-pixel distance to the
@@ -78,7 +78,12 @@ struct ShapeObjectiveOptions {
   double vertex_spacing = 0.06;
   double texture_weight = 0.003;  // lambda (S1b)
   double penalty_weight = 0.5;    // mu (S1b)
-  double outline_weight = 0;      // weight of E_o (an extension; 0 = the method)
+  // Weight of E_o (an extension; 0 = the method). 1 makes E_s + E_o a
+  // symmetric chamfer distance between the rim and the person's edges and
+  // outline; from recovered poses of six held-out scenes it lowered the
+  // shape error after the fit from 5.52 to 4.43 cm (generic 6.14;
+  // docs/adaptation.md §7).
+  double outline_weight = 1;
   PoseBounds pose_bounds = PoseBounds::TableA1();
   ShapePrior shape_prior = ShapePrior::AnsurIIMale();
   // Rim choice and visibility test of the rim and texture vertices
