@@ -25,7 +25,7 @@
 //   nearest projected rim vertex of that pair, truncated at the map's
 //   truncation (a pair without rim vertices: the truncation). E_s alone
 //   lets a limb shorter than the person's lie along the person's own limb
-//   edges at no cost; E_o charges for the outline the model leaves
+//   edges at little cost; E_o charges for the outline the model leaves
 //   uncovered. Gradient: through each outline point's nearest rim vertex
 //   (piecewise: exact where the nearest vertex does not change).
 //
