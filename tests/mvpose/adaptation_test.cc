@@ -1,4 +1,5 @@
 #include "mvpose/adaptation.h"
+#include "mvpose/adapt/shape_objective.h"
 
 #include <algorithm>
 #include <chrono>
@@ -179,7 +180,29 @@ TEST_F(AdaptationTest, TrueMasksAndScaledImages) {
     EXPECT_NE(frame.views[c].distance.scale, 1.0);
     // In scaled pixels (~40 px/m: 1 px ~ 2.5 cm).
     EXPECT_LT(d[c], 1.5) << "camera " << c;
+    EXPECT_GT(frame.views[c].outline.size(), 20u) << "camera " << c;
   }
+  // The outline (E_o) is in the DT's index coordinates: at the true pose
+  // the person's outline lies at the model's rim, 8 cm to the side it
+  // does not.
+  adapt::ShapeObjectiveOptions oo;
+  oo.vertex_spacing = 0.03;
+  oo.texture_weight = 0;
+  oo.penalty_weight = 0;
+  oo.outline_weight = 1;
+  auto outline_term = [&](const sq::FullBodyPose& p) {
+    std::vector<adapt::AdaptationFrame> frames{frame};
+    frames[0].pose = p;
+    adapt::ShapeObjective objective(frames, oo);
+    adapt::ShapeObjectiveTerms terms;
+    objective.EvaluateFull(objective.InitialParameters(truth), &terms);
+    return terms.outline;
+  };
+  sq::FullBodyPose off = pose;
+  off[pi::kX] += 0.08;
+  const double at_truth = outline_term(pose), beside = outline_term(off);
+  EXPECT_LT(at_truth, 1.5);
+  EXPECT_GT(beside, 2 * at_truth);
   EXPECT_THROW(builder.Build(ds.info().num_frames, pose), std::invalid_argument);
 }
 
