@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
 
 #include "mvpose/adapt/contour_objective.h"
 #include "shape_test_utils.h"
@@ -230,6 +231,38 @@ TEST_F(ShapeObjectiveFixture, OutlineGradientMatchesCentralDifferences) {
     without.Evaluate(q, &g0);
     EXPECT_GT((g - g0).cwiseAbs().maxCoeff(), 0.1 * g.cwiseAbs().maxCoeff());
   }
+}
+
+TEST_F(ShapeObjectiveFixture, OutlineGradientMatchesCentralDifferencesOnAScaledGrid) {
+  // The same frames on a DT grid twice as fine (index = 2 pixel - offset,
+  // the grid of scaled images): the distances and their pixel gradients
+  // carry the scale.
+  std::vector<AdaptationFrame> frames = scene_->frames;
+  for (AdaptationFrame& f : frames) {
+    for (AdaptationView& v : f.views) {
+      cv::Mat1f fine;
+      cv::resize(v.distance.dt, fine, cv::Size(), 2.0, 2.0, cv::INTER_LINEAR);
+      v.distance.dt = fine * 2.0f;
+      v.distance.scale = 2.0;
+      v.distance.offset *= 2;
+      v.distance.truncation *= 2;
+      for (Eigen::Vector2f& o : v.outline) o *= 2.0f;
+      v.colour = cv::Mat3f();
+    }
+  }
+  ShapeObjectiveOptions o;
+  o.vertex_spacing = 0.04;
+  o.texture_weight = 0;
+  o.penalty_weight = 0;
+  o.outline_weight = 1.5;
+  ShapeObjective objective(frames, o);
+  std::mt19937 rng(testing::TestSeed() + 3);
+  const Eigen::VectorXd q = OffTruth(objective, &rng);
+  objective.Linearize(q);
+  ShapeObjectiveTerms terms;
+  objective.Evaluate(q, nullptr, &terms);
+  EXPECT_GT(terms.outline, 2.0);
+  ExpectGradientMatches(objective, q, 1e-7, 1e-4, "E_o, scale 2");
 }
 
 TEST_F(ShapeObjectiveFixture, OutlineTermChargesArmsShorterThanThePerson) {
