@@ -362,6 +362,8 @@ double ShapeObjective::Impl::Evaluate(const Eigen::VectorXd& q, Eigen::VectorXd*
       // Per rim vertex: its point, its DT index and d E / d pixel of the
       // terms that see it (E_s, and E_o below), for one Jacobian pass.
       struct RimPoint {
+        const sq::SuperquadricParams* params = nullptr;
+        const Eigen::Vector2d* uv = nullptr;
         Eigen::Vector3d X;
         Eigen::Vector2d index;
         Eigen::Vector2d d_e_d_pixel = Eigen::Vector2d::Zero();
@@ -370,11 +372,10 @@ double ShapeObjective::Impl::Evaluate(const Eigen::VectorXd& q, Eigen::VectorXd*
       std::vector<RimPoint> points(rim.size());
       for (std::size_t k = 0; k < rim.size(); ++k) {
         const RimVertex& rv = rim[k];
-        const sq::SuperquadricParams& s = shape.OfPart(static_cast<sq::Part>(rv.part));
-        const Eigen::Vector2d& uv =
-            model->Vertices(sq::TypeOf(static_cast<sq::Part>(rv.part))).sampling.uv[rv.index];
         RimPoint& rp = points[k];
-        rp.X = body.world_from_primitive[rv.part] * primitive_point(rv.part, rv.index, s, uv);
+        rp.params = &shape.OfPart(static_cast<sq::Part>(rv.part));
+        rp.uv = &model->Vertices(sq::TypeOf(static_cast<sq::Part>(rv.part))).sampling.uv[rv.index];
+        rp.X = body.world_from_primitive[rv.part] * primitive_point(rv.part, rv.index, *rp.params, *rp.uv);
         Eigen::Vector2d pixel;
         if (!camera.Project(rp.X, &pixel)) {
           sum += view.truncation;
@@ -425,13 +426,9 @@ double ShapeObjective::Impl::Evaluate(const Eigen::VectorXd& q, Eigen::VectorXd*
       for (std::size_t k = 0; k < rim.size(); ++k) {
         const RimPoint& rp = points[k];
         if (!rp.projected || rp.d_e_d_pixel.isZero(0)) continue;
-        const RimVertex& rv = rim[k];
-        const sq::SuperquadricParams& s = shape.OfPart(static_cast<sq::Part>(rv.part));
-        const Eigen::Vector2d& uv =
-            model->Vertices(sq::TypeOf(static_cast<sq::Part>(rv.part))).sampling.uv[rv.index];
         const Eigen::Vector3d d_e_d_x =
             inv_pairs * (camera.ProjectionJacobian(rp.X).transpose() * rp.d_e_d_pixel);
-        acc[i].Add(body, rv.part, s, uv, rp.X, d_e_d_x);
+        acc[i].Add(body, rim[k].part, *rp.params, *rp.uv, rp.X, d_e_d_x);
       }
     }
     frame_contour[i] = sum_views;

@@ -232,7 +232,7 @@ adapt::AdaptationFrame AdaptationFrameBuilder::Build(int frame, const sq::FullBo
                                            options_.features.dt_truncation);
     if (options_.outline_step > 0) {
       std::vector<std::vector<cv::Point>> contours;
-      cv::findContours(crop.mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+      cv::findContours(crop.mask, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);  // OpenCV 4 leaves its input as it is
       for (const std::vector<cv::Point>& contour : contours)
         for (std::size_t k = 0; k < contour.size(); k += static_cast<std::size_t>(options_.outline_step))
           view.outline.emplace_back(static_cast<float>(contour[k].x), static_cast<float>(contour[k].y));

@@ -194,6 +194,17 @@ TEST(SuppressByPoseDistance, MatchesBruteForceSinglePassNms) {
 
 // ------------------------------------------------------------ leaf DTs
 
+bool SameDt(const OrientedDistanceTransform& a, const OrientedDistanceTransform& b) {
+  if (a.roi() != b.roi() || a.bins() != b.bins() || a.truncation() != b.truncation()) return false;
+  for (int c = 0; c < a.bins(); ++c)
+    if (cv::norm(a.Channel(c), b.Channel(c), cv::NORM_INF) != 0.0) return false;
+  return cv::norm(a.Combined(), b.Combined(), cv::NORM_INF) == 0.0;
+}
+
+std::int64_t DtBytes(const OrientedDistanceTransform& dt) {
+  return static_cast<std::int64_t>(dt.bins() + 1) * dt.roi().area() * std::int64_t{sizeof(float)};
+}
+
 TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
   const TinyTree& t = Tiny();
   const ExemplarTree& tree = *t.tree;
@@ -225,8 +236,7 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
   // Each leaf built once, however many threads asked; its channels' bytes counted.
   EXPECT_EQ(dts.built(), static_cast<std::int64_t>(n));
   std::int64_t bytes = 0;
-  for (std::uint32_t i = 0; i < n; ++i)
-    bytes += static_cast<std::int64_t>(seen[0][i]->bins() + 1) * seen[0][i]->roi().area() * 4;
+  for (std::uint32_t i = 0; i < n; ++i) bytes += DtBytes(*seen[0][i]);
   EXPECT_EQ(dts.bytes(), bytes);
   EXPECT_EQ(dts.peak_bytes(), bytes);
   EXPECT_EQ(dts.dropped(), 0);  // no bound
@@ -234,31 +244,11 @@ TEST(LeafDistanceTransforms, ThreadSafeCacheEqualsExemplarDt) {
     const TreeNode& leaf = tree.nodes()[first + i];
     const OrientedDistanceTransform expected = ExemplarDistanceTransform(
         tree.points(leaf), o.view.orientation_bins, o.orientation_tolerance_bins, o.dt_truncation, o.dt_margin);
-    const OrientedDistanceTransform& got = *seen[0][i];
-    ASSERT_EQ(got.roi(), expected.roi());
-    ASSERT_EQ(got.bins(), expected.bins());
-    EXPECT_EQ(got.truncation(), expected.truncation());
-    for (int b = 0; b < got.bins(); ++b) EXPECT_EQ(cv::norm(got.Channel(b), expected.Channel(b), cv::NORM_INF), 0.0);
-    EXPECT_EQ(cv::norm(got.Combined(), expected.Combined(), cv::NORM_INF), 0.0);
+    EXPECT_TRUE(SameDt(*seen[0][i], expected)) << "leaf " << first + i;
   }
   EXPECT_THROW(dts.Get(0), std::out_of_range);
   EXPECT_THROW(dts.Get(static_cast<std::uint32_t>(tree.nodes().size())), std::out_of_range);
 }
-
-namespace {
-
-bool SameDt(const OrientedDistanceTransform& a, const OrientedDistanceTransform& b) {
-  if (a.roi() != b.roi() || a.bins() != b.bins() || a.truncation() != b.truncation()) return false;
-  for (int c = 0; c < a.bins(); ++c)
-    if (cv::norm(a.Channel(c), b.Channel(c), cv::NORM_INF) != 0.0) return false;
-  return cv::norm(a.Combined(), b.Combined(), cv::NORM_INF) == 0.0;
-}
-
-std::int64_t DtBytes(const OrientedDistanceTransform& dt) {
-  return static_cast<std::int64_t>(dt.bins() + 1) * dt.roi().area() * std::int64_t{sizeof(float)};
-}
-
-}  // namespace
 
 TEST(LeafDistanceTransforms, BoundedCacheDropsTheLeastRecentlyUsedAndRebuildsThemIdentically) {
   const TinyTree& t = Tiny();
