@@ -7,6 +7,11 @@
 #include <stdexcept>
 #include <string>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define MVPOSE_X86_GATHER 1
+#endif
+
 namespace mvpose::exemplar {
 namespace {
 
@@ -14,7 +19,255 @@ void CheckDt(const OrientedDistanceTransform& dt, const char* what) {
   if (dt.empty()) throw std::invalid_argument(std::string(what) + " is empty");
 }
 
+double SumScalar(const float* data, std::int32_t base, const std::int32_t* off, std::size_t n) {
+  double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+  std::size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    s0 += static_cast<double>(data[base + off[i]]);
+    s1 += static_cast<double>(data[base + off[i + 1]]);
+    s2 += static_cast<double>(data[base + off[i + 2]]);
+    s3 += static_cast<double>(data[base + off[i + 3]]);
+  }
+  for (; i < n; ++i) s0 += static_cast<double>(data[base + off[i]]);
+  return (s0 + s1) + (s2 + s3);
+}
+
+#ifdef MVPOSE_X86_GATHER
+__attribute__((target("avx2"))) double SumAvx2(const float* data, std::int32_t base, const std::int32_t* off,
+                                               std::size_t n) {
+  const __m256i b = _mm256_set1_epi32(base);
+  __m256d a0 = _mm256_setzero_pd(), a1 = _mm256_setzero_pd();
+  __m256d a2 = _mm256_setzero_pd(), a3 = _mm256_setzero_pd();
+  std::size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m256i i0 = _mm256_add_epi32(b, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(off + i)));
+    const __m256i i1 = _mm256_add_epi32(b, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(off + i + 8)));
+    const __m256 v0 = _mm256_i32gather_ps(data, i0, 4);
+    const __m256 v1 = _mm256_i32gather_ps(data, i1, 4);
+    a0 = _mm256_add_pd(a0, _mm256_cvtps_pd(_mm256_castps256_ps128(v0)));
+    a1 = _mm256_add_pd(a1, _mm256_cvtps_pd(_mm256_extractf128_ps(v0, 1)));
+    a2 = _mm256_add_pd(a2, _mm256_cvtps_pd(_mm256_castps256_ps128(v1)));
+    a3 = _mm256_add_pd(a3, _mm256_cvtps_pd(_mm256_extractf128_ps(v1, 1)));
+  }
+  for (; i + 8 <= n; i += 8) {
+    const __m256i i0 = _mm256_add_epi32(b, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(off + i)));
+    const __m256 v0 = _mm256_i32gather_ps(data, i0, 4);
+    a0 = _mm256_add_pd(a0, _mm256_cvtps_pd(_mm256_castps256_ps128(v0)));
+    a1 = _mm256_add_pd(a1, _mm256_cvtps_pd(_mm256_extractf128_ps(v0, 1)));
+  }
+  const __m256d a = _mm256_add_pd(_mm256_add_pd(a0, a1), _mm256_add_pd(a2, a3));
+  alignas(32) double lanes[4];
+  _mm256_store_pd(lanes, a);
+  double s = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+  for (; i < n; ++i) s += static_cast<double>(data[base + off[i]]);
+  return s;
+}
+
+// GCC's unmasked AVX-512 gathers, conversions and extracts start from an
+// "undefined" register that -Wuninitialized flags; the masked forms with an
+// explicit zero do the same work.
+__attribute__((target("avx512f"))) inline __m512d HalfToDouble(__m512 v, int half) {
+  const __m256d bits = _mm512_maskz_extractf64x4_pd(0xf, _mm512_castps_pd(v), half);
+  return _mm512_maskz_cvtps_pd(0xff, _mm256_castpd_ps(bits));
+}
+
+__attribute__((target("avx512f"))) double SumAvx512(const float* data, std::int32_t base,
+                                                    const std::int32_t* off, std::size_t n) {
+  const __m512i b = _mm512_set1_epi32(base);
+  const __m512 zero = _mm512_setzero_ps();
+  __m512d a0 = _mm512_setzero_pd(), a1 = _mm512_setzero_pd();
+  __m512d a2 = _mm512_setzero_pd(), a3 = _mm512_setzero_pd();
+  std::size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    const __m512i i0 = _mm512_add_epi32(b, _mm512_loadu_si512(off + i));
+    const __m512i i1 = _mm512_add_epi32(b, _mm512_loadu_si512(off + i + 16));
+    const __m512 v0 = _mm512_mask_i32gather_ps(zero, 0xffff, i0, data, 4);
+    const __m512 v1 = _mm512_mask_i32gather_ps(zero, 0xffff, i1, data, 4);
+    a0 = _mm512_add_pd(a0, HalfToDouble(v0, 0));
+    a1 = _mm512_add_pd(a1, HalfToDouble(v0, 1));
+    a2 = _mm512_add_pd(a2, HalfToDouble(v1, 0));
+    a3 = _mm512_add_pd(a3, HalfToDouble(v1, 1));
+  }
+  for (; i < n; i += 16) {  // the rest, up to 31, with masked loads and gathers
+    const std::size_t left = n - i;
+    const __mmask16 m = left >= 16 ? static_cast<__mmask16>(0xffff) : static_cast<__mmask16>((1u << left) - 1u);
+    const __m512i idx = _mm512_add_epi32(b, _mm512_maskz_loadu_epi32(m, off + i));
+    const __m512 v = _mm512_mask_i32gather_ps(zero, m, idx, data, 4);
+    a0 = _mm512_add_pd(a0, HalfToDouble(v, 0));
+    a1 = _mm512_add_pd(a1, HalfToDouble(v, 1));
+  }
+  alignas(64) double lanes[8];
+  _mm512_store_pd(lanes, _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)));
+  return ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+}
+#endif
+
 }  // namespace
+
+bool GatherKernelAvailable(GatherKernel kernel) {
+  switch (kernel) {
+    case GatherKernel::kScalar:
+      return true;
+#ifdef MVPOSE_X86_GATHER
+    case GatherKernel::kAvx2:
+      return __builtin_cpu_supports("avx2");
+    case GatherKernel::kAvx512:
+      return __builtin_cpu_supports("avx512f");
+#else
+    default:
+      return false;
+#endif
+  }
+  return false;
+}
+
+GatherKernel BestGatherKernel() {
+  static const GatherKernel best = GatherKernelAvailable(GatherKernel::kAvx512) ? GatherKernel::kAvx512
+                                   : GatherKernelAvailable(GatherKernel::kAvx2) ? GatherKernel::kAvx2
+                                                                                : GatherKernel::kScalar;
+  return best;
+}
+
+const char* GatherKernelName(GatherKernel kernel) {
+  switch (kernel) {
+    case GatherKernel::kScalar:
+      return "scalar";
+    case GatherKernel::kAvx2:
+      return "avx2";
+    case GatherKernel::kAvx512:
+      return "avx512";
+  }
+  return "?";
+}
+
+namespace {
+
+using SumFn = double (*)(const float*, std::int32_t, const std::int32_t*, std::size_t);
+
+// The kernel's function, or null if this CPU does not have it.
+SumFn KernelFunction(GatherKernel kernel) {
+  if (!GatherKernelAvailable(kernel)) return nullptr;
+  switch (kernel) {
+#ifdef MVPOSE_X86_GATHER
+    case GatherKernel::kAvx512:
+      return SumAvx512;
+    case GatherKernel::kAvx2:
+      return SumAvx2;
+#endif
+    case GatherKernel::kScalar:
+      return SumScalar;
+    default:
+      return nullptr;
+  }
+}
+
+SumFn CheckedKernelFunction(GatherKernel kernel, const char* who) {
+  const SumFn f = KernelFunction(kernel);
+  if (!f) throw std::invalid_argument(std::string(who) + ": this CPU has no " + GatherKernelName(kernel) + " gathers");
+  return f;
+}
+
+}  // namespace
+
+double SumAtOffsets(GatherKernel kernel, const float* data, std::int32_t base,
+                    std::span<const std::int32_t> offsets) {
+  return CheckedKernelFunction(kernel, "SumAtOffsets")(data, base, offsets.data(), offsets.size());
+}
+
+cv::Rect PointBounds(std::span<const EdgePoint> points) {
+  if (points.empty()) return {};
+  int x0 = points[0].x, x1 = x0, y0 = points[0].y, y1 = y0;
+  for (const EdgePoint& p : points) {
+    x0 = std::min<int>(x0, p.x);
+    x1 = std::max<int>(x1, p.x);
+    y0 = std::min<int>(y0, p.y);
+    y1 = std::max<int>(y1, p.y);
+  }
+  return cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+}
+
+ChamferTable::ChamferTable(const OrientedDistanceTransform& dt, const cv::Rect& point_bounds,
+                           GatherKernel kernel)
+    : dt_(&dt), kernel_(kernel), sum_(CheckedKernelFunction(kernel, "ChamferTable")) {
+  CheckDt(dt, "ChamferTable: dt");
+  const cv::Rect& r = dt.roi();
+  int pad_right = 0, pad_bottom = 0;
+  if (!point_bounds.empty()) {
+    pad_left_ = std::max(0, -point_bounds.x);
+    pad_top_ = std::max(0, -point_bounds.y);
+    pad_right = std::max(0, point_bounds.x + point_bounds.width - 1);
+    pad_bottom = std::max(0, point_bounds.y + point_bounds.height - 1);
+  }
+  width_ = r.width + pad_left_ + pad_right;
+  height_ = r.height + pad_top_ + pad_bottom;
+  const std::int64_t values = static_cast<std::int64_t>(dt.bins()) * width_ * height_;
+  if (values > std::numeric_limits<std::int32_t>::max()) {
+    throw std::invalid_argument("ChamferTable: the padded DT would hold " + std::to_string(values) +
+                                " values, more than 2^31 (roi " + std::to_string(r.width) + "x" +
+                                std::to_string(r.height) + ")");
+  }
+  padded_.assign(static_cast<std::size_t>(values), dt.truncation());
+  const float* src = dt.Data();
+  for (int b = 0; b < dt.bins(); ++b) {
+    for (int y = 0; y < r.height; ++y) {
+      const float* row = src + (static_cast<std::size_t>(b) * r.height + y) * r.width;
+      std::copy(row, row + r.width,
+                padded_.begin() + static_cast<std::ptrdiff_t>(
+                                      (static_cast<std::size_t>(b) * height_ + y + pad_top_) * width_ + pad_left_));
+    }
+  }
+}
+
+std::size_t ChamferTable::bytes() const {
+  return padded_.size() * sizeof(float) + offsets_.size() * sizeof(std::int32_t) + sets_.size() * sizeof(Set);
+}
+
+void ChamferTable::Reserve(std::size_t sets, std::size_t points) {
+  sets_.reserve(sets);
+  offsets_.reserve(points);
+}
+
+std::uint32_t ChamferTable::Add(std::span<const EdgePoint> points, int stride) {
+  if (stride < 1) throw std::invalid_argument("ChamferTable::Add: stride must be >= 1");
+  const OrientedDistanceTransform& dt = *dt_;
+  const std::int64_t w = width_, h = height_;
+  const std::size_t step = static_cast<std::size_t>(stride);
+  for (std::size_t i = 0; i < points.size(); i += step) {
+    if (points[i].bin >= dt.bins()) {
+      throw std::invalid_argument("ChamferTable::Add: points has a bin >= dt.bins() (" +
+                                  std::to_string(dt.bins()) + ")");
+    }
+  }
+  Set s;
+  s.points = points;
+  s.stride = stride;
+  s.begin = static_cast<std::uint32_t>(offsets_.size());
+  bool first = true;
+  for (std::size_t i = 0; i < points.size(); i += step) {
+    const EdgePoint& p = points[i];
+    // Offset of the point from a location at the padded copy's origin.
+    offsets_.push_back(static_cast<std::int32_t>((p.bin * h + p.y) * w + p.x));
+    s.x0 = first ? p.x : std::min<int>(s.x0, p.x);
+    s.x1 = first ? p.x : std::max<int>(s.x1, p.x);
+    s.y0 = first ? p.y : std::min<int>(s.y0, p.y);
+    s.y1 = first ? p.y : std::max<int>(s.y1, p.y);
+    first = false;
+  }
+  s.count = static_cast<std::uint32_t>(offsets_.size()) - s.begin;
+  sets_.push_back(s);
+  return static_cast<std::uint32_t>(sets_.size() - 1);
+}
+
+float ChamferTable::Uni(std::uint32_t set, int loc_x, int loc_y) const {
+  const Set& s = sets_[set];
+  const cv::Rect& r = dt_->roi();
+  // The location in the padded copy.
+  const int x = loc_x - r.x + pad_left_, y = loc_y - r.y + pad_top_;
+  if (s.count == 0 || x + s.x0 < 0 || x + s.x1 >= width_ || y + s.y0 < 0 || y + s.y1 >= height_)
+    return ChamferUni(s.points, s.stride, loc_x, loc_y, *dt_);
+  const double sum = sum_(padded_.data(), y * width_ + x, offsets_.data() + s.begin, s.count);
+  return static_cast<float>(sum / static_cast<double>(s.count));
+}
 
 float ChamferUni(std::span<const EdgePoint> points, int stride, int loc_x, int loc_y,
                  const OrientedDistanceTransform& dt) {
@@ -55,16 +308,8 @@ OrientedDistanceTransform ExemplarDistanceTransform(std::span<const EdgePoint> p
                                                     float truncation, int margin) {
   if (points.empty()) throw std::invalid_argument("ExemplarDistanceTransform: points is empty");
   if (margin < 0) throw std::invalid_argument("ExemplarDistanceTransform: margin must be >= 0");
-  int min_x = std::numeric_limits<int>::max(), min_y = min_x;
-  int max_x = std::numeric_limits<int>::min(), max_y = max_x;
-  for (const EdgePoint& p : points) {
-    min_x = std::min<int>(min_x, p.x);
-    max_x = std::max<int>(max_x, p.x);
-    min_y = std::min<int>(min_y, p.y);
-    max_y = std::max<int>(max_y, p.y);
-  }
-  const cv::Rect roi(min_x - margin, min_y - margin, max_x - min_x + 1 + 2 * margin,
-                     max_y - min_y + 1 + 2 * margin);
+  const cv::Rect box = PointBounds(points);
+  const cv::Rect roi(box.x - margin, box.y - margin, box.width + 2 * margin, box.height + 2 * margin);
   return OrientedDistanceTransform::ComputeFromPoints(points, roi, orientation_bins,
                                                       orientation_tolerance_bins, truncation);
 }

@@ -4,6 +4,8 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <functional>
+#include <limits>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
@@ -31,9 +33,9 @@ struct Traversal {
   const ViewFeatures& view;
   const MatchLikelihoods* likelihoods;
   const MatchOptions& options;
-  std::array<int, kTreeLevels> subsample;
   std::array<std::vector<int>, kTreeLevels> child_offsets;  // offsets for level l+1 from level l
   const MatchObserver& observer;
+  const ChamferTable& table;  // d_uni of every node (set = node index) against view.dt
   double log_tau[kTreeLevels];
   // Evaluations spent across threads (only counted with a budget).
   mutable std::atomic<std::int64_t> spent{0};
@@ -42,25 +44,62 @@ struct Traversal {
   // Local::parents instead of being expanded.
   bool stop_above_leaves = false;
 
+  // A floor under the leaf matches (with likelihoods and a cap K on the
+  // kept matches): the best match of each leaf survives the NMS per leaf, so
+  // the K-th best of any leaves' best matches is at most the posterior of
+  // the K-th kept match, and a match below it can neither be kept nor, being
+  // ranked after every kept one, change which are (it could only suppress
+  // matches ranked after it). Matches under the floor are dropped as found;
+  // the result is that of keeping them all.
+  bool use_floor = false;
+  std::size_t first_raise = 0;  // list size of a worker's first raise: max(2 K, 512)
+  std::uint32_t leaf_begin = 0;
+  // The highest floor any worker has found (valid for all).
+  mutable std::atomic<double> shared_floor{-std::numeric_limits<double>::infinity()};
+
   struct Local {
     std::vector<LeafMatch> matches;
     std::vector<LeafMatch> parents;  // passed level L-1 nodes (stop_above_leaves)
     std::array<std::int64_t, kTreeLevels> evaluated{};
     std::array<std::int64_t, kTreeLevels> passed{};
+    // With the floor: the best log posterior found per leaf, the floor, and
+    // the list size at which it is raised next.
+    std::vector<double> leaf_best;
+    double floor = -std::numeric_limits<double>::infinity();
+    std::size_t next_raise = 0;
   };
 
-  void Visit(int level, std::uint32_t node_index, int x, int y, double parent_log_posterior,
-             double rho, Local* local) const {
+  // Raises local->floor to the K-th best of its leaves' best matches (or a
+  // higher floor of another worker) and drops the matches below it.
+  void RaiseFloor(Local* local) const {
+    const std::size_t k = static_cast<std::size_t>(options.max_leaf_matches);
+    if (local->leaf_best.size() >= k) {
+      std::vector<double> best = local->leaf_best;
+      std::nth_element(best.begin(), best.begin() + static_cast<std::ptrdiff_t>(k - 1), best.end(),
+                       std::greater<double>());
+      local->floor = std::max(local->floor, best[k - 1]);
+    }
+    double shared = shared_floor.load(std::memory_order_relaxed);
+    while (local->floor > shared && !shared_floor.compare_exchange_weak(shared, local->floor)) {
+    }
+    local->floor = std::max(local->floor, shared);
+    const double floor = local->floor;
+    std::erase_if(local->matches, [floor](const LeafMatch& m) { return m.log_posterior < floor; });
+    local->next_raise = std::max(2 * local->matches.size(), first_raise);
+  }
+
+  // `prior`: the terms of the posterior of a node at `level` that depend on
+  // its parent and rho only (the same for all its siblings).
+  void Visit(int level, std::uint32_t node_index, int x, int y, const PosteriorPrior& prior, Local* local) const {
     if (options.max_evaluations > 0 &&
         spent.fetch_add(1, std::memory_order_relaxed) >= options.max_evaluations)
       return;
-    const TreeNode& node = tree.nodes()[node_index];
-    const float o = ChamferUni(tree.points(node), subsample[level - 1], x, y, view.dt);
+    const float o = table.Uni(node_index, x, y);
     ++local->evaluated[level - 1];
     double log_post = 0;
     bool pass;
     if (likelihoods) {
-      log_post = LogPosterior(level, o, parent_log_posterior, rho, *likelihoods);
+      log_post = LogPosterior(prior, o, *likelihoods);
       pass = log_post >= log_tau[level - 1];
     } else {
       pass = o <= options.chamfer_fallback[level - 1];
@@ -69,6 +108,16 @@ struct Traversal {
     if (!pass) return;
     ++local->passed[level - 1];
     if (level >= kTreeLevels) {
+      if (use_floor) {
+        if (log_post < local->floor) return;
+        if (local->leaf_best.empty())
+          local->leaf_best.assign(tree.nodes().size() - leaf_begin, -std::numeric_limits<double>::infinity());
+        double& best = local->leaf_best[node_index - leaf_begin];
+        best = std::max(best, log_post);
+        local->matches.push_back({node_index, x, y, o, log_post});
+        if (local->matches.size() >= std::max(local->next_raise, first_raise)) RaiseFloor(local);
+        return;
+      }
       local->matches.push_back({node_index, x, y, o, log_post});
       return;
     }
@@ -85,12 +134,13 @@ struct Traversal {
     const std::vector<int>& offsets = child_offsets[level - 1];
     const double child_rho = std::min(
         0.5, 1.0 / (static_cast<double>(node.num_children) * static_cast<double>(offsets.size() * offsets.size())));
+    const PosteriorPrior prior = likelihoods ? PosteriorPrior::Of(level + 1, log_post, child_rho) : PosteriorPrior{};
     for (std::uint32_t c = 0; c < node.num_children; ++c) {
       for (int dy : offsets) {
         for (int dx : offsets) {
           const int cx = x + dx, cy = y + dy;
           if (!view.edges.roi.contains(cv::Point(cx, cy))) continue;
-          Visit(level + 1, node.first_child + c, cx, cy, log_post, child_rho, local);
+          Visit(level + 1, node.first_child + c, cx, cy, prior, local);
         }
       }
     }
@@ -117,12 +167,11 @@ struct RanksBefore {
 // (a counting sort straight from the lists) and each node is done on its own
 // (in parallel), in its rank order, with the kept matches marked in a grid
 // over roi: the same result as one pass over all matches in rank order.
-// Returns the kept matches grouped by node, each group in rank order; the
-// count before NMS goes to *before when given.
+// Returns the kept matches grouped by node, each group in rank order.
 std::vector<LeafMatch> SuppressPerNode(tbb::combinable<Traversal::Local>* locals,
                                        std::vector<LeafMatch> Traversal::Local::*list, std::uint32_t node_begin,
                                        std::size_t num_nodes, const cv::Rect& roi, int u,
-                                       const RanksBefore& ranks_before, std::int64_t* before) {
+                                       const RanksBefore& ranks_before) {
   std::vector<std::size_t> start(num_nodes + 1, 0);
   locals->combine_each([&](const Traversal::Local& l) {
     for (const LeafMatch& m : l.*list) ++start[m.leaf - node_begin + 1];
@@ -136,7 +185,6 @@ std::vector<LeafMatch> SuppressPerNode(tbb::combinable<Traversal::Local>* locals
       std::vector<LeafMatch>().swap(l.*list);
     });
   }
-  if (before) *before = static_cast<std::int64_t>(bucketed.size());
   std::vector<char> keep(bucketed.size(), 0);
   tbb::enumerable_thread_specific<std::vector<char>> grids;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, num_nodes), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -303,25 +351,51 @@ std::array<int, kTreeLevels> LevelSubsample(const ExemplarTree& tree, const Matc
   return out;
 }
 
-double LogPosterior(int level, float chamfer, double parent_log_posterior, double rho,
-                    const MatchLikelihoods& likelihoods) {
-  const double o = std::max(1e-3, static_cast<double>(chamfer));
-  // log p(O|s-) / p(O|s+)
-  const double log_ratio = likelihoods.ratio[level - 1].empty()
-                               ? likelihoods.nontarget[level - 1].LogPdf(o) - likelihoods.target[level - 1].LogPdf(o)
-                               : -likelihoods.ratio[level - 1](o);
-  double log_alpha;
+ChamferTable TreeChamferTable(const ExemplarTree& tree, const std::array<int, kTreeLevels>& subsample,
+                              const OrientedDistanceTransform& dt) {
+  if (tree.num_levels() != kTreeLevels)
+    throw std::invalid_argument("TreeChamferTable: the tree has " + std::to_string(tree.num_levels()) +
+                                " levels, expected " + std::to_string(kTreeLevels));
+  ChamferTable table(dt, PointBounds(tree.all_points()));
+  const std::span<const TreeNode> nodes = tree.nodes();
+  std::size_t points = 0;
+  for (const TreeNode& n : nodes) points += (n.num_points + subsample[n.level - 1] - 1) / subsample[n.level - 1];
+  table.Reserve(nodes.size(), points);
+  for (const TreeNode& n : nodes) table.Add(tree.points(n), subsample[n.level - 1]);
+  return table;
+}
+
+PosteriorPrior PosteriorPrior::Of(int level, double parent_log_posterior, double rho) {
+  PosteriorPrior p;
+  p.level = level;
   if (level == 1) {
     // (E7): alpha_1 = p(s-)/p(s+) * p(O|s-)/p(O|s+), rho = p(s+_1).
-    log_alpha = std::log1p(-rho) - std::log(rho) + log_ratio;
+    p.add = std::log1p(-rho) - std::log(rho);
   } else {
     // (E6) with p(O_l | O_{l-1}, .) approximated by p(O_l | .) (exemplar.md
     // open point 4), p(s-_l | s+_{l-1}) = 1 - rho, p(s-_l | s-_{l-1}) = 1:
     // alpha_l = p-/p+ * (1 - rho P+_{l-1}) / (rho P+_{l-1}).
     const double log_rho_p = std::log(rho) + parent_log_posterior;
-    log_alpha = log_ratio + std::log1p(-std::exp(log_rho_p)) - log_rho_p;
+    p.add = std::log1p(-std::exp(log_rho_p));
+    p.subtract = log_rho_p;
   }
+  return p;
+}
+
+double LogPosterior(const PosteriorPrior& prior, float chamfer, const MatchLikelihoods& likelihoods) {
+  const int level = prior.level;
+  const double o = std::max(1e-3, static_cast<double>(chamfer));
+  // log p(O|s-) / p(O|s+)
+  const double log_ratio = likelihoods.ratio[level - 1].empty()
+                               ? likelihoods.nontarget[level - 1].LogPdf(o) - likelihoods.target[level - 1].LogPdf(o)
+                               : -likelihoods.ratio[level - 1](o);
+  const double log_alpha = level == 1 ? prior.add + log_ratio : (log_ratio + prior.add) - prior.subtract;
   return -Softplus(log_alpha);  // (E5) log(1 / (1 + alpha))
+}
+
+double LogPosterior(int level, float chamfer, double parent_log_posterior, double rho,
+                    const MatchLikelihoods& likelihoods) {
+  return LogPosterior(PosteriorPrior::Of(level, parent_log_posterior, rho), chamfer, likelihoods);
 }
 
 std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& view,
@@ -335,9 +409,14 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
                                 " levels, expected " + std::to_string(kTreeLevels));
   if (view.dt.empty()) throw std::invalid_argument("MatchView: the view has no distance transform");
 
-  Traversal t{tree, view, likelihoods, options, LevelSubsample(tree, options), {}, observer, {}, {}};
+  const std::array<int, kTreeLevels> subsample = LevelSubsample(tree, options);
+  const ChamferTable table = TreeChamferTable(tree, subsample, view.dt);
+  Traversal t{tree, view, likelihoods, options, {}, observer, table, {}, {}};
   static_assert(kTreeLevels >= 2, "NMS above the leaves needs a level above them");
   t.stop_above_leaves = options.nms_above_leaves;
+  t.use_floor = likelihoods != nullptr && options.max_leaf_matches > 0;
+  t.leaf_begin = tree.level_begin(kTreeLevels);
+  t.first_raise = std::max<std::size_t>(2 * static_cast<std::size_t>(options.max_leaf_matches), 512);
   for (int l = 0; l < kTreeLevels; ++l) {
     t.log_tau[l] = likelihoods ? std::log(likelihoods->tau[l]) : 0.0;
     if (l + 1 < kTreeLevels) t.child_offsets[l] = ChildOffsets(options.grid_steps[l], options.grid_steps[l + 1]);
@@ -348,6 +427,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
   const std::uint32_t first = tree.level_begin(1);
   const double root_rho = std::min(
       0.5, roots.empty() ? 1.0 : 1.0 / (static_cast<double>(level1.size()) * static_cast<double>(roots.size())));
+  const PosteriorPrior root_prior = likelihoods ? PosteriorPrior::Of(1, 0.0, root_rho) : PosteriorPrior{};
   tbb::combinable<Traversal::Local> locals;
   const std::size_t pairs = roots.size() * level1.size();
   // With a budget: pair k is visited at position (k * stride) mod pairs, a
@@ -364,8 +444,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
                         const std::size_t i = stride == 1 ? k : (k * stride) % pairs;
                         const std::size_t node = i % level1.size();
                         const cv::Point& p = roots[i / level1.size()];
-                        t.Visit(1, first + static_cast<std::uint32_t>(node), p.x, p.y, 0.0,
-                                root_rho, &local);
+                        t.Visit(1, first + static_cast<std::uint32_t>(node), p.x, p.y, root_prior, &local);
                       }
                     });
   MatchStats st;
@@ -377,8 +456,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
     const std::uint32_t parent_begin = tree.level_begin(kTreeLevels - 1);
     const std::vector<LeafMatch> parents =
         SuppressPerNode(&locals, &Traversal::Local::parents, parent_begin,
-                        tree.level_begin(kTreeLevels) - parent_begin, roi, options.nms_pixels, ranks_before,
-                        nullptr);
+                        tree.level_begin(kTreeLevels) - parent_begin, roi, options.nms_pixels, ranks_before);
     st.parents_after_nms = static_cast<std::int64_t>(parents.size());
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, parents.size(), 16),
                       [&](const tbb::blocked_range<std::size_t>& r) {
@@ -396,10 +474,28 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
       st.passed[k] += l.passed[k];
     }
   });
-  const std::uint32_t leaf_begin = tree.level_begin(kTreeLevels);
-  std::vector<LeafMatch> kept =
-      SuppressPerNode(&locals, &Traversal::Local::matches, leaf_begin, tree.nodes().size() - leaf_begin, roi,
-                      options.nms_pixels, ranks_before, &st.leaf_matches_before_nms);
+  if (t.use_floor) {
+    // The floor from every worker's leaves together, then drop what is under it.
+    std::vector<double> best(tree.nodes().size() - t.leaf_begin, -std::numeric_limits<double>::infinity());
+    locals.combine_each([&](const Traversal::Local& l) {
+      for (std::size_t i = 0; i < l.leaf_best.size(); ++i) best[i] = std::max(best[i], l.leaf_best[i]);
+    });
+    const std::size_t k = static_cast<std::size_t>(options.max_leaf_matches);
+    double floor = t.shared_floor.load();
+    if (best.size() >= k) {
+      std::nth_element(best.begin(), best.begin() + static_cast<std::ptrdiff_t>(k - 1), best.end(),
+                       std::greater<double>());
+      floor = std::max(floor, best[k - 1]);
+    }
+    locals.combine_each([&](Traversal::Local& l) {
+      std::erase_if(l.matches, [floor](const LeafMatch& m) { return m.log_posterior < floor; });
+    });
+  }
+  // Every passed leaf evaluation is a leaf match (the floor drops some unseen).
+  st.leaf_matches_before_nms = st.passed[kTreeLevels - 1];
+  std::vector<LeafMatch> kept = SuppressPerNode(&locals, &Traversal::Local::matches, t.leaf_begin,
+                                                tree.nodes().size() - t.leaf_begin, roi, options.nms_pixels,
+                                                ranks_before);
   std::sort(kept.begin(), kept.end(), ranks_before);
   if (options.max_leaf_matches > 0 && static_cast<int>(kept.size()) > options.max_leaf_matches)
     kept.resize(static_cast<std::size_t>(options.max_leaf_matches));

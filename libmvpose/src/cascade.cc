@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <tuple>
 
@@ -262,14 +263,31 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
   // bound from the forward term alone (LeafPoseLogPosteriorBound) and the
   // full d_bi stops once no bound can reach the best: the same pixel as
   // scoring them all, at a fraction of the cost.
+  // The forward terms through one ChamferTable per view holding the leaves
+  // that view searches (set index per leaf in table_set).
+  std::vector<std::unique_ptr<exemplar::ChamferTable>> tables(slots);
+  std::vector<std::vector<std::int32_t>> table_set(slots);
+  {
+    const cv::Rect bounds = exemplar::PointBounds(frame.tree->all_points());
+    for (const SegmentSearch& task : distinct) {
+      const std::size_t j = static_cast<std::size_t>(task.view);
+      if (!tables[j]) {
+        tables[j] = std::make_unique<exemplar::ChamferTable>(frame.views[j].features.dt, bounds);
+        table_set[j].assign(frame.tree->nodes().size(), -1);
+      }
+      std::int32_t& set = table_set[j][task.leaf];
+      if (set < 0)
+        set = static_cast<std::int32_t>(tables[j]->Add(frame.tree->points(frame.tree->nodes()[task.leaf]), 1));
+    }
+  }
   std::atomic<std::int64_t> pixels_walked{0}, pixels_scored{0};
   std::vector<double> best_of(distinct.size(), -std::numeric_limits<double>::infinity());
   std::vector<cv::Point> best_q_of(distinct.size());
   tbb::parallel_for(std::size_t{0}, distinct.size(), [&](std::size_t k) {
     const SegmentSearch& task = distinct[k];
     const PersonView& vj = frame.views[task.view];
-    const exemplar::TreeNode& leaf = frame.tree->nodes()[task.leaf];
-    const auto pts = frame.tree->points(leaf);
+    const exemplar::ChamferTable& table = *tables[static_cast<std::size_t>(task.view)];
+    const auto table_index = static_cast<std::uint32_t>(table_set[static_cast<std::size_t>(task.view)][task.leaf]);
     const std::shared_ptr<const exemplar::OrientedDistanceTransform> leaf_dt_held = frame.leaf_dts->Get(task.leaf);
     const exemplar::OrientedDistanceTransform& leaf_dt = *leaf_dt_held;
     struct Pixel {
@@ -281,7 +299,7 @@ void ExemplarVerifier::Verify(const PersonFrame& frame, std::vector<Hypothesis>*
     std::vector<Pixel> pixels;
     Bresenham(task.a, task.b, [&](int x, int y) {
       if (!vj.features.LocationAllowed(x, y)) return;
-      const float forward = exemplar::ChamferUni(pts, 1, x, y, vj.features.dt);
+      const float forward = table.Uni(table_index, x, y);
       pixels.push_back({cv::Point(x, y), forward,
                         exemplar::LeafPoseLogPosteriorBound(*frame.tree, task.leaf, forward,
                                                             frame.selection_likelihoods),

@@ -455,6 +455,20 @@ TEST_F(SyntheticFrameMatching, StatsScoresOrderAndNmsAreConsistent) {
       for (std::size_t i = 1; i < run.matches.size(); ++i)
         EXPECT_GE(run.matches[i - 1].log_posterior, run.matches[i].log_posterior);
       for (const LeafMatch& lm : run.matches) EXPECT_GE(lm.log_posterior, std::log(m.tau[3]));
+      // A cap: the matches under the floor of the leaves' best ones are
+      // dropped during the traversal; the result is still the brute-force
+      // NMS of every leaf pass, truncated.
+      ASSERT_GT(run.stats.leaf_matches_before_nms, 3 * 512) << "the frame should raise the floor during the traversal";
+      const int n = static_cast<int>(run.matches.size());
+      ASSERT_GT(n, 150);
+      for (int cap : {1, 5, 50, n / 3}) {
+        SCOPED_TRACE("cap " + std::to_string(cap));
+        MatchOptions capped_options;
+        capped_options.max_leaf_matches = cap;
+        const MatchRun capped = RunMatch(tree, view, &m, capped_options);
+        CheckRunConsistency(tree, t.parent, view, &m, capped_options, capped);
+        ASSERT_EQ(capped.matches.size(), static_cast<std::size_t>(cap));
+      }
     }
   }
 }

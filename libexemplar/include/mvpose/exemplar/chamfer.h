@@ -2,7 +2,9 @@
 // method/exemplar.md §4 (E2), (E3).
 #pragma once
 
+#include <cstdint>
 #include <span>
+#include <vector>
 
 #include "mvpose/exemplar/edge_point.h"
 #include "mvpose/exemplar/features.h"
@@ -15,6 +17,71 @@ namespace mvpose::exemplar {
 // std::invalid_argument for stride < 1, an empty dt or a point bin >= dt.bins().
 float ChamferUni(std::span<const EdgePoint> points, int stride, int loc_x, int loc_y,
                  const OrientedDistanceTransform& dt);
+
+// The kernels that sum DT values at precomputed offsets (ChamferTable):
+// 16-wide AVX-512 or 8-wide AVX2 gathers, chosen at run time from what the
+// CPU has, or a scalar loop. All give the same sums to the bit: DT values
+// are 0, Euclidean pixel distances (>= 1) or the truncation, so their double
+// sums are exact in any order.
+enum class GatherKernel { kScalar, kAvx2, kAvx512 };
+bool GatherKernelAvailable(GatherKernel kernel);
+GatherKernel BestGatherKernel();  // the best available one
+const char* GatherKernelName(GatherKernel kernel);
+// Sum of data[base + offsets[i]] over i (as doubles). The caller guarantees
+// that every index lies inside data's storage. Throws std::invalid_argument
+// for a kernel this CPU does not have.
+double SumAtOffsets(GatherKernel kernel, const float* data, std::int32_t base,
+                    std::span<const std::int32_t> offsets);
+
+// Bounding box of the points (empty for no points).
+cv::Rect PointBounds(std::span<const EdgePoint> points);
+
+// (E2) d_uni of many fixed point sets (the nodes of an exemplar tree) against
+// one DT at many locations. The table holds a copy of the DT's orientation
+// channels padded with the truncation by `point_bounds` (the box, relative to
+// the location, that the sets' points lie in), and the linear offsets of every
+// set's points into that copy. At a location where the set's bounding box
+// lies inside the padded copy (every location inside dt.roi() when the points
+// lie inside point_bounds) d_uni is a gather over those offsets with no
+// bounds test, elsewhere ChamferUni. Uni() equals ChamferUni(points, stride,
+// loc_x, loc_y, dt) bit for bit (see GatherKernel). The points must outlive
+// the table; Uni() may be called concurrently.
+class ChamferTable {
+ public:
+  // An empty point_bounds = no padding. Throws std::invalid_argument for an
+  // empty dt, a kernel this CPU lacks, or a padded copy of more than 2^31 values.
+  explicit ChamferTable(const OrientedDistanceTransform& dt, const cv::Rect& point_bounds = {},
+                        GatherKernel kernel = BestGatherKernel());
+
+  // Adds points[0], points[stride], ... as the next set and returns its
+  // index (0, 1, ...). Throws std::invalid_argument for stride < 1 or a
+  // point bin >= dt.bins().
+  std::uint32_t Add(std::span<const EdgePoint> points, int stride);
+  void Reserve(std::size_t sets, std::size_t points);
+
+  float Uni(std::uint32_t set, int loc_x, int loc_y) const;
+
+  std::size_t size() const { return sets_.size(); }
+  const OrientedDistanceTransform& dt() const { return *dt_; }
+  GatherKernel kernel() const { return kernel_; }
+  // Bytes held (the padded copy and the offsets).
+  std::size_t bytes() const;
+
+ private:
+  struct Set {
+    std::span<const EdgePoint> points;
+    int stride = 1;
+    std::uint32_t begin = 0, count = 0;  // into offsets_
+    int x0 = 0, y0 = 0, x1 = -1, y1 = -1;  // bounding box of the used points (inclusive)
+  };
+  const OrientedDistanceTransform* dt_;
+  GatherKernel kernel_;
+  double (*sum_)(const float*, std::int32_t, const std::int32_t*, std::size_t);  // the kernel
+  int pad_left_ = 0, pad_top_ = 0, width_ = 0, height_ = 0;  // of the padded copy
+  std::vector<float> padded_;  // bins channels of height_ rows of width_ values
+  std::vector<Set> sets_;
+  std::vector<std::int32_t> offsets_;
+};
 
 // An exemplar's own DT: roi = bounding box of the points (exemplar coordinates)
 // grown by `margin` px on every side. Use margin >= the reverse-term crop of

@@ -118,6 +118,10 @@ class OrientedDistanceTransform {
   const cv::Mat1f& Channel(int bin) const;
   // Orientation-free DT image over roi.
   const cv::Mat1f& Combined() const;
+  // The values of all channels, for vectorised look-ups: (x, y, bin) inside
+  // roi is Data()[(bin * roi.height + y - roi.y) * roi.width + x - roi.x]
+  // (bin = bins() is the orientation-free channel). Null when empty.
+  const float* Data() const { return empty() ? nullptr : reinterpret_cast<const float*>(storage_.data); }
 
  private:
   float Lookup(int x, int y, int channel) const {

@@ -12,6 +12,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "mvpose/exemplar/chamfer.h"
 #include "mvpose/exemplar/distributions.h"
 #include "mvpose/exemplar/features.h"
 #include "mvpose/exemplar/tree_file.h"
@@ -127,6 +128,23 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
 // sigma_l as used: options.subsample where set, else the tree's build
 // parameters (3, 2, 1, 1 for a tree without them).
 std::array<int, kTreeLevels> LevelSubsample(const ExemplarTree& tree, const MatchOptions& options);
+
+// d_uni of every node of `tree` against `dt` (set index = node index), the
+// points of a level-l node subsampled by subsample[l - 1]: what the
+// traversal looks up.
+ChamferTable TreeChamferTable(const ExemplarTree& tree, const std::array<int, kTreeLevels>& subsample,
+                              const OrientedDistanceTransform& dt);
+
+// The terms of the level-l posterior (E5)-(E7) that depend on the parent's
+// posterior and rho only: computed once for all the children of a node.
+struct PosteriorPrior {
+  int level = 1;
+  double add = 0, subtract = 0;  // log alpha = (log ratio + add) - subtract (level 1: add + log ratio)
+  static PosteriorPrior Of(int level, double parent_log_posterior, double rho);
+};
+// LogPosterior(level, chamfer, parent, rho, likelihoods) with
+// prior = PosteriorPrior::Of(level, parent, rho): the same value.
+double LogPosterior(const PosteriorPrior& prior, float chamfer, const MatchLikelihoods& likelihoods);
 
 // Log of the level-l posterior (E5)-(E7) given the score, the parent's
 // posterior and the transition prior rho = p(s+_l | s+_{l-1}) (level 1:
