@@ -378,6 +378,90 @@ BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exempla
   return score;
 }
 
+BiChamferScore ChamferBiDirect(std::span<const EdgePoint> exemplar, int loc_x, int loc_y, const EdgeMap& scene,
+                               const OrientedDistanceTransform& scene_dt, int orientation_tolerance_bins,
+                               float truncation, int margin, float crop_px) {
+  CheckDt(scene_dt, "ChamferBiDirect: scene_dt");
+  const int bins = scene.orientation_bins;
+  if (scene_dt.bins() != bins) throw std::invalid_argument("ChamferBiDirect: scene and scene_dt must have the same bins");
+  if (exemplar.empty()) throw std::invalid_argument("ChamferBiDirect: exemplar points are empty");
+  if (margin < 0) throw std::invalid_argument("ChamferBiDirect: margin must be >= 0");
+  if (orientation_tolerance_bins < 0)
+    throw std::invalid_argument("ChamferBiDirect: orientation_tolerance_bins must be >= 0");
+  if (!std::isfinite(truncation) || !(truncation > 0))
+    throw std::invalid_argument("ChamferBiDirect: truncation must be finite and > 0");
+  if (!(crop_px >= 0) || !(crop_px < truncation))
+    throw std::invalid_argument("ChamferBiDirect: crop_px must be in [0, truncation)");
+  if (scene.row_begin.size() != static_cast<std::size_t>(scene.roi.height) + 1 ||
+      scene.row_begin.back() != static_cast<int>(scene.points.size()) || scene.row_begin.front() != 0) {
+    throw std::invalid_argument("ChamferBiDirect: scene.row_begin does not match scene.roi and scene.points");
+  }
+  // The exemplar's points by bin, as columns.
+  std::vector<int> start(static_cast<std::size_t>(bins) + 1, 0);
+  for (const EdgePoint& p : exemplar) {
+    if (p.bin >= bins) throw std::invalid_argument("ChamferBiDirect: exemplar has a bin >= scene.orientation_bins");
+    ++start[p.bin + 1u];
+  }
+  for (int b = 0; b < bins; ++b) start[b + 1] += start[b];
+  std::vector<int> xs(exemplar.size()), ys(exemplar.size());
+  {
+    std::vector<int> cursor(start.begin(), start.end() - 1);
+    for (const EdgePoint& p : exemplar) {
+      const int k = cursor[p.bin]++;
+      xs[k] = p.x;
+      ys[k] = p.y;
+    }
+  }
+  const int span = std::min(2 * orientation_tolerance_bins + 1, bins);  // bins feeding a channel
+  const cv::Rect box = PointBounds(exemplar);
+  const cv::Rect er(box.x - margin, box.y - margin, box.width + 2 * margin, box.height + 2 * margin);
+
+  BiChamferScore score;
+  score.forward = ChamferUni(exemplar, 1, loc_x, loc_y, scene_dt);
+  const int x_begin = er.x + loc_x, x_end = x_begin + er.width;
+  const int y_begin = std::max(er.y + loc_y, scene.roi.y);
+  const int y_end = std::min(er.y + loc_y + er.height, scene.roi.y + scene.roi.height);
+  constexpr int kNone = std::numeric_limits<int>::max();
+  std::vector<int> least(static_cast<std::size_t>(bins));  // least squared distance per bin
+  // The transform's value from a least squared distance (exact below 2^24).
+  const auto value = [truncation](int d2) {
+    return d2 == kNone ? truncation : std::min(std::sqrt(static_cast<float>(d2)), truncation);
+  };
+  double sum = 0;
+  int count = 0;
+  bool bad_bin = false;
+  for (int y = y_begin; y < y_end; ++y) {
+    const int r = y - scene.roi.y;
+    const EdgePoint* row = scene.points.data();
+    const EdgePoint* it = std::lower_bound(row + scene.row_begin[r], row + scene.row_begin[r + 1], x_begin,
+                                           [](const EdgePoint& p, int x) { return p.x < x; });
+    for (; it != row + scene.row_begin[r + 1] && it->x < x_end; ++it) {
+      const int ex = it->x - loc_x, ey = y - loc_y;
+      int any = kNone;
+      for (int b = 0; b < bins; ++b) {
+        int m = kNone;
+        for (int k = start[b]; k < start[b + 1]; ++k) {
+          const int dx = xs[k] - ex, dy = ys[k] - ey;
+          m = std::min(m, dx * dx + dy * dy);
+        }
+        least[b] = m;
+        any = std::min(any, m);
+      }
+      if (value(any) > crop_px) continue;
+      bad_bin |= it->bin >= bins;
+      const int c = std::min<int>(it->bin, bins - 1);
+      int m = kNone;
+      for (int k = 0; k < span; ++k) m = std::min(m, least[((c - orientation_tolerance_bins + k) % bins + bins) % bins]);
+      sum += value(m);
+      ++count;
+    }
+  }
+  if (bad_bin) throw std::invalid_argument("ChamferBiDirect: scene.points has a bin >= bins");
+  score.reverse_points = count;
+  score.reverse = count > 0 ? static_cast<float>(sum / count) : 0.f;
+  return score;
+}
+
 float ChamferBetween(std::span<const EdgePoint> a, const OrientedDistanceTransform& dt_a,
                      std::span<const EdgePoint> b, const OrientedDistanceTransform& dt_b) {
   CheckDt(dt_a, "ChamferBetween: dt_a");

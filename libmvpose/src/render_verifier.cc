@@ -116,8 +116,11 @@ std::vector<float> ScoreViews(const sq::Raycaster::Scene& scene, const std::vect
     std::vector<exemplar::EdgePoint> outline = RenderOutline(scene, views[c], v.features.edges.roi, cut_row, bins);
     float o = v.features.dt.truncation() * 2;  // nothing of the body in the roi
     if (!outline.empty()) {
-      const auto dt = exemplar::ExemplarDistanceTransform(outline, bins, 1, v.features.dt.truncation(), 12);
-      o = exemplar::ChamferBi(outline, dt, 0, 0, v.features.edges, v.features.dt, crop_pixels).total();
+      // (E3) with the outline's own DT (orientation tolerance 1, margin 12),
+      // computed at the few scene edge points in its roi only.
+      o = exemplar::ChamferBiDirect(outline, 0, 0, v.features.edges, v.features.dt, 1, v.features.dt.truncation(), 12,
+                                    crop_pixels)
+              .total();
     }
     scores.push_back(o);
     if (outlines) outlines->push_back(std::move(outline));

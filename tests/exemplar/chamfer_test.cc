@@ -407,6 +407,50 @@ TEST(ChamferTable, EqualsChamferUniToTheBitWithEveryKernel) {
   }
 }
 
+TEST(ChamferBiDirect, EqualsChamferBiWithTheExemplarsDtToTheBit) {
+  std::mt19937 rng(testing::TestSeed());
+  const cv::Rect roi(20, 30, 120, 150);
+  std::vector<EdgePoint> scene_pts;
+  for (int i = 0; i < 400; ++i) {
+    scene_pts.push_back({static_cast<std::int16_t>(roi.x + rng() % roi.width),
+                         static_cast<std::int16_t>(roi.y + rng() % roi.height),
+                         static_cast<std::uint8_t>(rng() % kBins), 0});
+  }
+  const EdgeMap scene = EdgeMapFromPoints(scene_pts, roi, kBins);
+  const auto scene_dt = OrientedDistanceTransform::Compute(scene, 1, kTrunc);
+  int compared = 0, with_reverse = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    // An outline-like set: a noisy closed curve, some bins missing.
+    std::vector<EdgePoint> ex;
+    const int n = 20 + static_cast<int>(rng() % 200);
+    const double a = 15 + rng() % 30, b = 30 + rng() % 50;
+    const int bins_used = 1 + static_cast<int>(rng() % kBins);
+    for (int i = 0; i < n; ++i) {
+      const double t = 2 * M_PI * i / n;
+      ex.push_back({static_cast<std::int16_t>(std::lround(a * std::cos(t)) + static_cast<int>(rng() % 3) - 1),
+                    static_cast<std::int16_t>(std::lround(b * std::sin(t)) + static_cast<int>(rng() % 3) - 1),
+                    static_cast<std::uint8_t>(rng() % bins_used), 0});
+    }
+    const int tol = static_cast<int>(trial % 3);
+    const int margin = 8 + static_cast<int>(rng() % 8);
+    const float trunc = trial % 2 ? kTrunc : 17.5f;
+    const float crop = trial % 4 == 0 ? 4.f : 10.f;
+    const auto ex_dt = ExemplarDistanceTransform(ex, kBins, tol, trunc, margin);
+    for (int k = 0; k < 6; ++k) {
+      const int x = roi.x - 20 + static_cast<int>(rng() % (roi.width + 40));
+      const int y = roi.y - 20 + static_cast<int>(rng() % (roi.height + 40));
+      const BiChamferScore want = ChamferBi(ex, ex_dt, x, y, scene, scene_dt, crop);
+      const BiChamferScore got = ChamferBiDirect(ex, x, y, scene, scene_dt, tol, trunc, margin, crop);
+      ASSERT_EQ(got.forward, want.forward) << "trial " << trial << " at " << x << "," << y;
+      ASSERT_EQ(got.reverse, want.reverse) << "trial " << trial << " at " << x << "," << y;
+      ASSERT_EQ(got.reverse_points, want.reverse_points) << "trial " << trial << " at " << x << "," << y;
+      ++compared;
+      with_reverse += want.reverse_points > 0;
+    }
+  }
+  EXPECT_GT(with_reverse, compared / 2) << "most placements should have scene points in the crop";
+}
+
 TEST(ChamferTable, BadInputThrows) {
   const OrientedDistanceTransform empty;
   ExpectThrowsMentioning([&] { ChamferTable t(empty); }, "dt");
@@ -452,6 +496,13 @@ TEST(Chamfer, BadInputThrows) {
   EdgeMap bad_scene = scene;
   bad_scene.points[0].bin = 9;
   ExpectThrowsMentioning([&] { ChamferBi(ex, ex_dt, 5, 5, bad_scene, scene_dt); }, "bin");
+
+  ExpectThrowsMentioning([&] { ChamferBiDirect({}, 0, 0, scene, scene_dt, 1, kTrunc, 10); }, "empty");
+  ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 0, 0, scene, scene_dt, 1, kTrunc, -1); }, "margin");
+  ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 0, 0, scene, scene_dt, -1, kTrunc, 10); }, "tolerance");
+  ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 0, 0, scene, scene_dt, 1, kTrunc, 10, kTrunc); }, "crop_px");
+  ExpectThrowsMentioning([&] { ChamferBiDirect(bad_bin, 0, 0, scene, scene_dt, 1, kTrunc, 10); }, "bin");
+  ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 0, 0, broken, scene_dt, 1, kTrunc, 10); }, "row_begin");
 
   const auto dt4 = ExemplarDistanceTransform(origin, 4, 1, kTrunc, 10);
   ExpectThrowsMentioning([&] { ChamferBetween(ex, ex_dt, ex, dt4); }, "bins");

@@ -120,6 +120,19 @@ BiChamferScore ChamferBi(std::span<const EdgePoint> exemplar,
 BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exemplar_dt, int loc_x, int loc_y,
                          const EdgeMap& scene, float crop_px = 10.f);
 
+// ChamferBi(exemplar, ExemplarDistanceTransform(exemplar, scene.orientation_bins,
+// orientation_tolerance_bins, truncation, margin), loc_x, loc_y, scene,
+// scene_dt, crop_px) without building the exemplar's DT: each scene point in
+// the DT's roi gets its distances to the nearest exemplar points directly
+// (the square root of the least squared pixel distance, as the exact
+// transform computes it). The same score to the bit; faster for a point set
+// scored once against a scene with few edge points in its roi (a rendered
+// outline: a few hundred points each), slower than a DT reused many times.
+// Throws as ChamferBi and ExemplarDistanceTransform do.
+BiChamferScore ChamferBiDirect(std::span<const EdgePoint> exemplar, int loc_x, int loc_y, const EdgeMap& scene,
+                               const OrientedDistanceTransform& scene_dt, int orientation_tolerance_bins,
+                               float truncation, int margin, float crop_px = 10.f);
+
 // Symmetric exemplar-to-exemplar distance for clustering, both at their origins:
 // ChamferUni(a, 1, 0, 0, dt_b) + ChamferUni(b, 1, 0, 0, dt_a).
 // Throws std::invalid_argument if dt_a and dt_b have different bins.
