@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -99,6 +100,69 @@ __attribute__((target("avx512f"))) double SumAvx512(const float* data, std::int3
   alignas(64) double lanes[8];
   _mm512_store_pd(lanes, _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)));
   return ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+}
+
+// The reverse term of ChamferBi over the scene points [begin, end) (whole
+// rows of the exemplar DT's roi): 16 points at a time, their coordinates and
+// bins gathered from the 6-byte EdgePoints, the points outside [x_begin,
+// x_end) masked off. dt points at the exemplar DT's values, with the roi's
+// origin at (ox, oy) in the scene and w x h pixels per channel.
+struct ReverseSums {
+  double sum = 0;
+  int count = 0;
+  bool bad_bin = false;
+};
+
+__attribute__((target("avx512f"))) ReverseSums ReverseAvx512(const EdgePoint* begin, const EdgePoint* end,
+                                                             int x_begin, int x_end, int ox, int oy, const float* dt,
+                                                             int w, int h, int bins, float crop_px) {
+  static_assert(sizeof(EdgePoint) == 6 && offsetof(EdgePoint, y) == 2 && offsetof(EdgePoint, bin) == 4);
+  constexpr __mmask16 kAll = 0xffff;  // the masked forms, see HalfToDouble
+  const char* bytes = reinterpret_cast<const char*>(begin);
+  const std::size_t n = static_cast<std::size_t>(end - begin);
+  const __m512i lane6 = _mm512_mullo_epi32(_mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0),
+                                           _mm512_set1_epi32(6));
+  const __m512i zero_i = _mm512_setzero_si512();
+  const __m512 zero = _mm512_setzero_ps();
+  const __m512i vxb = _mm512_set1_epi32(x_begin), vxe = _mm512_set1_epi32(x_end);
+  const __m512i vox = _mm512_set1_epi32(ox), voy = _mm512_set1_epi32(oy), vw = _mm512_set1_epi32(w);
+  const __m512i vbins = _mm512_set1_epi32(bins), vlast = _mm512_set1_epi32(bins - 1);
+  const __m512i any_row = _mm512_set1_epi32(bins * h);
+  const __m512i vh = _mm512_set1_epi32(h);
+  const __m512 vcrop = _mm512_set1_ps(crop_px);
+  __m512d a0 = _mm512_setzero_pd(), a1 = _mm512_setzero_pd();
+  ReverseSums out;
+  __mmask16 bad = 0;
+  for (std::size_t i = 0; i < n; i += 16) {
+    const std::size_t left = n - i;
+    const __mmask16 valid = left >= 16 ? static_cast<__mmask16>(0xffff) : static_cast<__mmask16>((1u << left) - 1u);
+    const __m512i at = _mm512_add_epi32(_mm512_set1_epi32(static_cast<int>(6 * i)), lane6);
+    // Bytes 0-3 of each point: x | y << 16; bytes 2-5: y | bin << 16 | reserved << 24.
+    const __m512i xy = _mm512_mask_i32gather_epi32(zero_i, valid, at, bytes, 1);
+    const __m512i yb = _mm512_mask_i32gather_epi32(zero_i, valid, _mm512_add_epi32(at, _mm512_set1_epi32(2)), bytes, 1);
+    const __m512i x = _mm512_maskz_srai_epi32(kAll, _mm512_maskz_slli_epi32(kAll, xy, 16), 16);
+    const __m512i y = _mm512_maskz_srai_epi32(kAll, xy, 16);
+    const __m512i bin = _mm512_and_si512(_mm512_maskz_srli_epi32(kAll, yb, 16), _mm512_set1_epi32(0xff));
+    const __mmask16 in_x = _mm512_mask_cmpge_epi32_mask(valid, x, vxb) & _mm512_cmplt_epi32_mask(x, vxe);
+    if (!in_x) continue;
+    const __m512i cx = _mm512_sub_epi32(x, vox), cy = _mm512_sub_epi32(y, voy);
+    const __m512i any_at = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_add_epi32(any_row, cy), vw), cx);
+    const __m512 any = _mm512_mask_i32gather_ps(zero, in_x, any_at, dt, 4);
+    const __mmask16 take = _mm512_mask_cmp_ps_mask(in_x, any, vcrop, _CMP_LE_OQ);
+    if (!take) continue;
+    bad |= _mm512_mask_cmpge_epi32_mask(take, bin, vbins);
+    const __m512i b = _mm512_maskz_min_epi32(kAll, bin, vlast);
+    const __m512i bin_at = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_add_epi32(_mm512_mullo_epi32(b, vh), cy), vw), cx);
+    const __m512 v = _mm512_mask_i32gather_ps(zero, take, bin_at, dt, 4);
+    a0 = _mm512_add_pd(a0, HalfToDouble(v, 0));
+    a1 = _mm512_add_pd(a1, HalfToDouble(v, 1));
+    out.count += __builtin_popcount(static_cast<unsigned>(take));
+  }
+  alignas(64) double lanes[8];
+  _mm512_store_pd(lanes, _mm512_add_pd(a0, a1));
+  out.sum = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+  out.bad_bin = bad != 0;
+  return out;
 }
 #endif
 
@@ -349,11 +413,29 @@ BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exempla
   const int x_begin = er.x + loc_x;
   const int x_end = x_begin + er.width;
   const int y_begin = std::max(er.y + loc_y, scene.roi.y);
-  const int y_end = std::min(er.y + loc_y + er.height, scene.roi.y + scene.roi.height);
+  int y_end = std::min(er.y + loc_y + er.height, scene.roi.y + scene.roi.height);
   const int last_bin = exemplar_dt.bins() - 1;
   double sum = 0;
   int count = 0;
   bool bad_bin = false;
+#ifdef MVPOSE_X86_GATHER
+  static const bool avx512 = GatherKernelAvailable(GatherKernel::kAvx512);
+  if (avx512 && y_begin < y_end) {
+    // All rows at once (the same points and sum as the loop below).
+    for (int y = y_begin; y < y_end; ++y)
+      if (scene.row_begin[y - scene.roi.y] > scene.row_begin[y - scene.roi.y + 1])
+        throw std::invalid_argument("ChamferBi: scene.row_begin is not monotonic");
+    const EdgePoint* row = scene.points.data();
+    const ReverseSums r = ReverseAvx512(row + scene.row_begin[y_begin - scene.roi.y],
+                                        row + scene.row_begin[y_end - scene.roi.y], x_begin, x_end,
+                                        er.x + loc_x, er.y + loc_y, exemplar_dt.Data(), er.width, er.height,
+                                        exemplar_dt.bins(), crop_px);
+    sum = r.sum;
+    count = r.count;
+    bad_bin = r.bad_bin;
+    y_end = y_begin;  // done
+  }
+#endif
   for (int y = y_begin; y < y_end; ++y) {
     const int r = y - scene.roi.y;
     const int b = scene.row_begin[r];
