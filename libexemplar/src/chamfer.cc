@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdlib>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -20,7 +21,8 @@ void CheckDt(const OrientedDistanceTransform& dt, const char* what) {
   if (dt.empty()) throw std::invalid_argument(std::string(what) + " is empty");
 }
 
-double SumScalar(const float* data, std::int32_t base, const std::int32_t* off, std::size_t n) {
+// Sum of data[base + off[i]], i < n, as doubles (exact, see ChamferTable).
+double SumAtOffsets(const float* data, std::int32_t base, const std::int32_t* off, std::size_t n) {
   double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
   std::size_t i = 0;
   for (; i + 4 <= n; i += 4) {
@@ -34,72 +36,12 @@ double SumScalar(const float* data, std::int32_t base, const std::int32_t* off, 
 }
 
 #ifdef MVPOSE_X86_GATHER
-__attribute__((target("avx2"))) double SumAvx2(const float* data, std::int32_t base, const std::int32_t* off,
-                                               std::size_t n) {
-  const __m256i b = _mm256_set1_epi32(base);
-  __m256d a0 = _mm256_setzero_pd(), a1 = _mm256_setzero_pd();
-  __m256d a2 = _mm256_setzero_pd(), a3 = _mm256_setzero_pd();
-  std::size_t i = 0;
-  for (; i + 16 <= n; i += 16) {
-    const __m256i i0 = _mm256_add_epi32(b, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(off + i)));
-    const __m256i i1 = _mm256_add_epi32(b, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(off + i + 8)));
-    const __m256 v0 = _mm256_i32gather_ps(data, i0, 4);
-    const __m256 v1 = _mm256_i32gather_ps(data, i1, 4);
-    a0 = _mm256_add_pd(a0, _mm256_cvtps_pd(_mm256_castps256_ps128(v0)));
-    a1 = _mm256_add_pd(a1, _mm256_cvtps_pd(_mm256_extractf128_ps(v0, 1)));
-    a2 = _mm256_add_pd(a2, _mm256_cvtps_pd(_mm256_castps256_ps128(v1)));
-    a3 = _mm256_add_pd(a3, _mm256_cvtps_pd(_mm256_extractf128_ps(v1, 1)));
-  }
-  for (; i + 8 <= n; i += 8) {
-    const __m256i i0 = _mm256_add_epi32(b, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(off + i)));
-    const __m256 v0 = _mm256_i32gather_ps(data, i0, 4);
-    a0 = _mm256_add_pd(a0, _mm256_cvtps_pd(_mm256_castps256_ps128(v0)));
-    a1 = _mm256_add_pd(a1, _mm256_cvtps_pd(_mm256_extractf128_ps(v0, 1)));
-  }
-  const __m256d a = _mm256_add_pd(_mm256_add_pd(a0, a1), _mm256_add_pd(a2, a3));
-  alignas(32) double lanes[4];
-  _mm256_store_pd(lanes, a);
-  double s = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
-  for (; i < n; ++i) s += static_cast<double>(data[base + off[i]]);
-  return s;
-}
-
 // GCC's unmasked AVX-512 gathers, conversions and extracts start from an
 // "undefined" register that -Wuninitialized flags; the masked forms with an
 // explicit zero do the same work.
 __attribute__((target("avx512f"))) inline __m512d HalfToDouble(__m512 v, int half) {
   const __m256d bits = _mm512_maskz_extractf64x4_pd(0xf, _mm512_castps_pd(v), half);
   return _mm512_maskz_cvtps_pd(0xff, _mm256_castpd_ps(bits));
-}
-
-__attribute__((target("avx512f"))) double SumAvx512(const float* data, std::int32_t base,
-                                                    const std::int32_t* off, std::size_t n) {
-  const __m512i b = _mm512_set1_epi32(base);
-  const __m512 zero = _mm512_setzero_ps();
-  __m512d a0 = _mm512_setzero_pd(), a1 = _mm512_setzero_pd();
-  __m512d a2 = _mm512_setzero_pd(), a3 = _mm512_setzero_pd();
-  std::size_t i = 0;
-  for (; i + 32 <= n; i += 32) {
-    const __m512i i0 = _mm512_add_epi32(b, _mm512_loadu_si512(off + i));
-    const __m512i i1 = _mm512_add_epi32(b, _mm512_loadu_si512(off + i + 16));
-    const __m512 v0 = _mm512_mask_i32gather_ps(zero, 0xffff, i0, data, 4);
-    const __m512 v1 = _mm512_mask_i32gather_ps(zero, 0xffff, i1, data, 4);
-    a0 = _mm512_add_pd(a0, HalfToDouble(v0, 0));
-    a1 = _mm512_add_pd(a1, HalfToDouble(v0, 1));
-    a2 = _mm512_add_pd(a2, HalfToDouble(v1, 0));
-    a3 = _mm512_add_pd(a3, HalfToDouble(v1, 1));
-  }
-  for (; i < n; i += 16) {  // the rest, up to 31, with masked loads and gathers
-    const std::size_t left = n - i;
-    const __mmask16 m = left >= 16 ? static_cast<__mmask16>(0xffff) : static_cast<__mmask16>((1u << left) - 1u);
-    const __m512i idx = _mm512_add_epi32(b, _mm512_maskz_loadu_epi32(m, off + i));
-    const __m512 v = _mm512_mask_i32gather_ps(zero, m, idx, data, 4);
-    a0 = _mm512_add_pd(a0, HalfToDouble(v, 0));
-    a1 = _mm512_add_pd(a1, HalfToDouble(v, 1));
-  }
-  alignas(64) double lanes[8];
-  _mm512_store_pd(lanes, _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)));
-  return ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
 }
 
 // The reverse term of ChamferBi over the scene points [begin, end) (whole
@@ -172,13 +114,10 @@ bool GatherKernelAvailable(GatherKernel kernel) {
   switch (kernel) {
     case GatherKernel::kScalar:
       return true;
-#ifdef MVPOSE_X86_GATHER
-    case GatherKernel::kAvx2:
-      return __builtin_cpu_supports("avx2");
     case GatherKernel::kAvx512:
+#ifdef MVPOSE_X86_GATHER
       return __builtin_cpu_supports("avx512f");
 #else
-    default:
       return false;
 #endif
   }
@@ -186,9 +125,11 @@ bool GatherKernelAvailable(GatherKernel kernel) {
 }
 
 GatherKernel BestGatherKernel() {
-  static const GatherKernel best = GatherKernelAvailable(GatherKernel::kAvx512) ? GatherKernel::kAvx512
-                                   : GatherKernelAvailable(GatherKernel::kAvx2) ? GatherKernel::kAvx2
-                                                                                : GatherKernel::kScalar;
+  static const GatherKernel best = [] {
+    // MVPOSE_GATHER=scalar chooses the scalar loops (comparisons).
+    if (const char* env = std::getenv("MVPOSE_GATHER"); env && std::string(env) == "scalar") return GatherKernel::kScalar;
+    return GatherKernelAvailable(GatherKernel::kAvx512) ? GatherKernel::kAvx512 : GatherKernel::kScalar;
+  }();
   return best;
 }
 
@@ -196,46 +137,10 @@ const char* GatherKernelName(GatherKernel kernel) {
   switch (kernel) {
     case GatherKernel::kScalar:
       return "scalar";
-    case GatherKernel::kAvx2:
-      return "avx2";
     case GatherKernel::kAvx512:
       return "avx512";
   }
   return "?";
-}
-
-namespace {
-
-using SumFn = double (*)(const float*, std::int32_t, const std::int32_t*, std::size_t);
-
-// The kernel's function, or null if this CPU does not have it.
-SumFn KernelFunction(GatherKernel kernel) {
-  if (!GatherKernelAvailable(kernel)) return nullptr;
-  switch (kernel) {
-#ifdef MVPOSE_X86_GATHER
-    case GatherKernel::kAvx512:
-      return SumAvx512;
-    case GatherKernel::kAvx2:
-      return SumAvx2;
-#endif
-    case GatherKernel::kScalar:
-      return SumScalar;
-    default:
-      return nullptr;
-  }
-}
-
-SumFn CheckedKernelFunction(GatherKernel kernel, const char* who) {
-  const SumFn f = KernelFunction(kernel);
-  if (!f) throw std::invalid_argument(std::string(who) + ": this CPU has no " + GatherKernelName(kernel) + " gathers");
-  return f;
-}
-
-}  // namespace
-
-double SumAtOffsets(GatherKernel kernel, const float* data, std::int32_t base,
-                    std::span<const std::int32_t> offsets) {
-  return CheckedKernelFunction(kernel, "SumAtOffsets")(data, base, offsets.data(), offsets.size());
 }
 
 cv::Rect PointBounds(std::span<const EdgePoint> points) {
@@ -250,9 +155,7 @@ cv::Rect PointBounds(std::span<const EdgePoint> points) {
   return cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
 }
 
-ChamferTable::ChamferTable(const OrientedDistanceTransform& dt, const cv::Rect& point_bounds,
-                           GatherKernel kernel)
-    : dt_(&dt), kernel_(kernel), sum_(CheckedKernelFunction(kernel, "ChamferTable")) {
+ChamferTable::ChamferTable(const OrientedDistanceTransform& dt, const cv::Rect& point_bounds) : dt_(&dt) {
   CheckDt(dt, "ChamferTable: dt");
   const cv::Rect& r = dt.roi();
   int pad_right = 0, pad_bottom = 0;
@@ -329,7 +232,7 @@ float ChamferTable::Uni(std::uint32_t set, int loc_x, int loc_y) const {
   const int x = loc_x - r.x + pad_left_, y = loc_y - r.y + pad_top_;
   if (s.count == 0 || x + s.x0 < 0 || x + s.x1 >= width_ || y + s.y0 < 0 || y + s.y1 >= height_)
     return ChamferUni(s.points, s.stride, loc_x, loc_y, *dt_);
-  const double sum = sum_(padded_.data(), y * width_ + x, offsets_.data() + s.begin, s.count);
+  const double sum = SumAtOffsets(padded_.data(), y * width_ + x, offsets_.data() + s.begin, s.count);
   return static_cast<float>(sum / static_cast<double>(s.count));
 }
 
@@ -391,7 +294,7 @@ BiChamferScore ChamferBi(std::span<const EdgePoint> exemplar,
 }
 
 BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exemplar_dt, int loc_x, int loc_y,
-                         const EdgeMap& scene, float crop_px) {
+                         const EdgeMap& scene, float crop_px, GatherKernel kernel) {
   CheckDt(exemplar_dt, "ChamferBi: exemplar_dt");
   if (exemplar_dt.bins() != scene.orientation_bins) {
     throw std::invalid_argument("ChamferBi: exemplar_dt and scene must have the same bins");
@@ -419,8 +322,8 @@ BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exempla
   int count = 0;
   bool bad_bin = false;
 #ifdef MVPOSE_X86_GATHER
-  static const bool avx512 = GatherKernelAvailable(GatherKernel::kAvx512);
-  if (avx512 && y_begin < y_end) {
+  if (kernel == GatherKernel::kAvx512 && y_begin < y_end) {
+    if (!GatherKernelAvailable(kernel)) throw std::invalid_argument("ChamferBi: this CPU has no AVX-512");
     // All rows at once (the same points and sum as the loop below).
     for (int y = y_begin; y < y_end; ++y)
       if (scene.row_begin[y - scene.roi.y] > scene.row_begin[y - scene.roi.y + 1])

@@ -10,3 +10,8 @@ if(TARGET mvpose_tracking AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tracking_bench.
     SOURCES tracking_bench.cc
     LINK_LIBS mvpose::tracking benchmark::benchmark benchmark::benchmark_main)
 endif()
+if(TARGET mvpose_exemplar AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/chamfer_bench.cc)
+  mvpose_add_executable(NAME mvpose_bench_chamfer
+    SOURCES chamfer_bench.cc
+    LINK_LIBS mvpose::exemplar benchmark::benchmark benchmark::benchmark_main)
+endif()

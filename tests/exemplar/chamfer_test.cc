@@ -330,35 +330,7 @@ TEST(ExemplarDistanceTransform, RoiIsGrownBoundingBox) {
   EXPECT_EQ(ExemplarDistanceTransform(pts, kBins, 0, kTrunc, 0).roi(), cv::Rect(-3, -2, 9, 7));
 }
 
-std::vector<GatherKernel> AvailableKernels() {
-  std::vector<GatherKernel> out;
-  for (GatherKernel k : {GatherKernel::kScalar, GatherKernel::kAvx2, GatherKernel::kAvx512})
-    if (GatherKernelAvailable(k)) out.push_back(k);
-  return out;
-}
-
-TEST(SumAtOffsets, EveryKernelGivesTheSumInOrderToTheBit) {
-  std::mt19937 rng(testing::TestSeed());
-  // Values as a DT holds them: 0, square roots of integers, the truncation.
-  std::vector<float> data(5000);
-  for (float& v : data) {
-    const int k = static_cast<int>(rng() % 1000);
-    v = k < 50 ? 0.f : std::min(kTrunc, std::sqrt(static_cast<float>(k)));
-  }
-  const std::int32_t base = 2000;
-  for (std::size_t n = 0; n <= 100; ++n) {
-    std::vector<std::int32_t> off(n);
-    for (std::int32_t& o : off) o = static_cast<std::int32_t>(rng() % 4000) - 1900;
-    double in_order = 0;
-    for (std::int32_t o : off) in_order += static_cast<double>(data[static_cast<std::size_t>(base + o)]);
-    for (GatherKernel k : AvailableKernels()) {
-      EXPECT_EQ(SumAtOffsets(k, data.data(), base, off), in_order) << GatherKernelName(k) << " n " << n;
-    }
-  }
-  EXPECT_TRUE(GatherKernelAvailable(BestGatherKernel()));
-}
-
-TEST(ChamferTable, EqualsChamferUniToTheBitWithEveryKernel) {
+TEST(ChamferTable, EqualsChamferUniToTheBit) {
   std::mt19937 rng(testing::TestSeed());
   const cv::Rect roi(30, 40, 90, 70);
   std::vector<EdgePoint> scene;
@@ -368,7 +340,7 @@ TEST(ChamferTable, EqualsChamferUniToTheBitWithEveryKernel) {
                      static_cast<std::uint8_t>(rng() % kBins), 0});
   }
   const auto dt = OrientedDistanceTransform::Compute(EdgeMapFromPoints(scene, roi, kBins), 1, kTrunc);
-  // Point sets of sizes around the kernels' widths, within [-35, 35] x [-45, 45].
+  // Point sets of sizes around the unrolling widths, within [-35, 35] x [-45, 45].
   std::vector<std::vector<EdgePoint>> sets;
   for (int n : {0, 1, 7, 8, 15, 16, 17, 31, 32, 33, 64, 190}) {
     std::vector<EdgePoint> pts;
@@ -382,29 +354,65 @@ TEST(ChamferTable, EqualsChamferUniToTheBitWithEveryKernel) {
   // Padded by the sets' bounds (every location in the roi takes the gather),
   // by too little (locations near the border fall back) and not at all.
   for (const cv::Rect bounds : {cv::Rect(-35, -45, 71, 91), cv::Rect(-10, -10, 21, 21), cv::Rect()}) {
-    for (GatherKernel k : AvailableKernels()) {
-      ChamferTable table(dt, bounds, k);
-      std::vector<std::pair<std::uint32_t, int>> ids;  // set index -> (sets index, stride)
-      for (std::size_t i = 0; i < sets.size(); ++i) {
-        for (int stride : {1, 2, 3}) {
-          EXPECT_EQ(table.Add(sets[i], stride), ids.size());
-          ids.push_back({static_cast<std::uint32_t>(i), stride});
-        }
+    ChamferTable table(dt, bounds);
+    std::vector<std::pair<std::uint32_t, int>> ids;  // set index -> (sets index, stride)
+    for (std::size_t i = 0; i < sets.size(); ++i) {
+      for (int stride : {1, 2, 3}) {
+        EXPECT_EQ(table.Add(sets[i], stride), ids.size());
+        ids.push_back({static_cast<std::uint32_t>(i), stride});
       }
-      ASSERT_EQ(table.size(), ids.size());
-      EXPECT_GT(table.bytes(), 0u);
-      for (int y = roi.y - 50; y < roi.br().y + 50; y += 7) {
-        for (int x = roi.x - 40; x < roi.br().x + 40; x += 5) {
-          for (std::uint32_t id = 0; id < ids.size(); ++id) {
-            const auto& [i, stride] = ids[id];
-            ASSERT_EQ(table.Uni(id, x, y), ChamferUni(sets[i], stride, x, y, dt))
-                << GatherKernelName(k) << " bounds " << bounds << " set size " << sets[i].size() << " stride "
-                << stride << " at " << x << "," << y;
-          }
+    }
+    ASSERT_EQ(table.size(), ids.size());
+    EXPECT_GT(table.bytes(), 0u);
+    for (int y = roi.y - 50; y < roi.br().y + 50; y += 7) {
+      for (int x = roi.x - 40; x < roi.br().x + 40; x += 5) {
+        for (std::uint32_t id = 0; id < ids.size(); ++id) {
+          const auto& [i, stride] = ids[id];
+          ASSERT_EQ(table.Uni(id, x, y), ChamferUni(sets[i], stride, x, y, dt))
+              << "bounds " << bounds << " set size " << sets[i].size() << " stride " << stride << " at " << x << ","
+              << y;
         }
       }
     }
   }
+}
+
+TEST(ChamferBi, EveryReverseKernelGivesTheSameScoreToTheBit) {
+  std::mt19937 rng(testing::TestSeed());
+  const cv::Rect roi(20, 30, 120, 150);
+  std::vector<EdgePoint> scene_pts;
+  for (int i = 0; i < 500; ++i) {
+    scene_pts.push_back({static_cast<std::int16_t>(roi.x + rng() % roi.width),
+                         static_cast<std::int16_t>(roi.y + rng() % roi.height),
+                         static_cast<std::uint8_t>(rng() % kBins), 0});
+  }
+  const EdgeMap scene = EdgeMapFromPoints(scene_pts, roi, kBins);
+  int with_reverse = 0, ties = 0;
+  for (int trial = 0; trial < 30; ++trial) {
+    std::vector<EdgePoint> ex;
+    for (int i = 0; i < 40 + trial * 7; ++i) {
+      ex.push_back({static_cast<std::int16_t>(static_cast<int>(rng() % 61) - 30),
+                    static_cast<std::int16_t>(static_cast<int>(rng() % 91) - 45),
+                    static_cast<std::uint8_t>(rng() % kBins), 0});
+    }
+    const auto ex_dt = ExemplarDistanceTransform(ex, kBins, 1, kTrunc, 10);
+    for (int k = 0; k < 20; ++k) {
+      const int x = roi.x - 30 + static_cast<int>(rng() % (roi.width + 60));
+      const int y = roi.y - 40 + static_cast<int>(rng() % (roi.height + 80));
+      // Crops at distances that occur (5 = |(3, 4)|): points exactly at the crop are in.
+      const float crop = k % 2 ? 5.f : 10.f;
+      for (const EdgePoint& q : scene.points) ties += ex_dt.AtAny(q.x - x, q.y - y) == crop;
+      const BiChamferScore scalar = ChamferBi(1.f, ex_dt, x, y, scene, crop, GatherKernel::kScalar);
+      with_reverse += scalar.reverse_points > 0;
+      if (!GatherKernelAvailable(GatherKernel::kAvx512)) continue;
+      const BiChamferScore wide = ChamferBi(1.f, ex_dt, x, y, scene, crop, GatherKernel::kAvx512);
+      ASSERT_EQ(wide.reverse, scalar.reverse) << "trial " << trial << " at " << x << "," << y;
+      ASSERT_EQ(wide.reverse_points, scalar.reverse_points) << "trial " << trial << " at " << x << "," << y;
+    }
+  }
+  EXPECT_GT(with_reverse, 300);
+  EXPECT_GT(ties, 20) << "scene points exactly at the crop";
+  EXPECT_TRUE(GatherKernelAvailable(BestGatherKernel()));
 }
 
 TEST(ChamferBiDirect, EqualsChamferBiWithTheExemplarsDtToTheBit) {

@@ -18,20 +18,16 @@ namespace mvpose::exemplar {
 float ChamferUni(std::span<const EdgePoint> points, int stride, int loc_x, int loc_y,
                  const OrientedDistanceTransform& dt);
 
-// The kernels that sum DT values at precomputed offsets (ChamferTable):
-// 16-wide AVX-512 or 8-wide AVX2 gathers, chosen at run time from what the
-// CPU has, or a scalar loop. All give the same sums to the bit: DT values
-// are 0, Euclidean pixel distances (>= 1) or the truncation, so their double
-// sums are exact in any order.
-enum class GatherKernel { kScalar, kAvx2, kAvx512 };
+// How ChamferBi computes its reverse term: a scalar loop over the scene
+// points of each row, or 16 points at a time by AVX-512 gathers (where the
+// CPU has them). Both give the same score to the bit: DT values are 0,
+// Euclidean pixel distances (>= 1) or the truncation, so their double sums
+// are exact in any order. BestGatherKernel(): AVX-512 where available,
+// unless the environment variable MVPOSE_GATHER=scalar asks for the loop.
+enum class GatherKernel { kScalar, kAvx512 };
 bool GatherKernelAvailable(GatherKernel kernel);
-GatherKernel BestGatherKernel();  // the best available one
+GatherKernel BestGatherKernel();
 const char* GatherKernelName(GatherKernel kernel);
-// Sum of data[base + offsets[i]] over i (as doubles). The caller guarantees
-// that every index lies inside data's storage. Throws std::invalid_argument
-// for a kernel this CPU does not have.
-double SumAtOffsets(GatherKernel kernel, const float* data, std::int32_t base,
-                    std::span<const std::int32_t> offsets);
 
 // Bounding box of the points (empty for no points).
 cv::Rect PointBounds(std::span<const EdgePoint> points);
@@ -42,16 +38,15 @@ cv::Rect PointBounds(std::span<const EdgePoint> points);
 // the location, that the sets' points lie in), and the linear offsets of every
 // set's points into that copy. At a location where the set's bounding box
 // lies inside the padded copy (every location inside dt.roi() when the points
-// lie inside point_bounds) d_uni is a gather over those offsets with no
-// bounds test, elsewhere ChamferUni. Uni() equals ChamferUni(points, stride,
-// loc_x, loc_y, dt) bit for bit (see GatherKernel). The points must outlive
-// the table; Uni() may be called concurrently.
+// lie inside point_bounds) d_uni is a sum over those offsets with no bounds
+// test, elsewhere ChamferUni. Uni() equals ChamferUni(points, stride, loc_x,
+// loc_y, dt) bit for bit (the sums are exact, see GatherKernel). The points
+// must outlive the table; Uni() may be called concurrently.
 class ChamferTable {
  public:
   // An empty point_bounds = no padding. Throws std::invalid_argument for an
-  // empty dt, a kernel this CPU lacks, or a padded copy of more than 2^31 values.
-  explicit ChamferTable(const OrientedDistanceTransform& dt, const cv::Rect& point_bounds = {},
-                        GatherKernel kernel = BestGatherKernel());
+  // empty dt or a padded copy of more than 2^31 values.
+  explicit ChamferTable(const OrientedDistanceTransform& dt, const cv::Rect& point_bounds = {});
 
   // Adds points[0], points[stride], ... as the next set and returns its
   // index (0, 1, ...). Throws std::invalid_argument for stride < 1 or a
@@ -63,7 +58,6 @@ class ChamferTable {
 
   std::size_t size() const { return sets_.size(); }
   const OrientedDistanceTransform& dt() const { return *dt_; }
-  GatherKernel kernel() const { return kernel_; }
   // Bytes held (the padded copy and the offsets).
   std::size_t bytes() const;
 
@@ -75,8 +69,6 @@ class ChamferTable {
     int x0 = 0, y0 = 0, x1 = -1, y1 = -1;  // bounding box of the used points (inclusive)
   };
   const OrientedDistanceTransform* dt_;
-  GatherKernel kernel_;
-  double (*sum_)(const float*, std::int32_t, const std::int32_t*, std::size_t);  // the kernel
   int pad_left_ = 0, pad_top_ = 0, width_ = 0, height_ = 0;  // of the padded copy
   std::vector<float> padded_;  // bins channels of height_ rows of width_ values
   std::vector<Set> sets_;
@@ -118,7 +110,7 @@ BiChamferScore ChamferBi(std::span<const EdgePoint> exemplar,
 // loc_x, loc_y, scene_dt), e.g. as the bound of a lazy ranking): only the
 // reverse term is computed; the total is bit-identical.
 BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exemplar_dt, int loc_x, int loc_y,
-                         const EdgeMap& scene, float crop_px = 10.f);
+                         const EdgeMap& scene, float crop_px = 10.f, GatherKernel kernel = BestGatherKernel());
 
 // ChamferBi(exemplar, ExemplarDistanceTransform(exemplar, scene.orientation_bins,
 // orientation_tolerance_bins, truncation, margin), loc_x, loc_y, scene,
