@@ -47,6 +47,71 @@ void FillRowIndex(EdgeMap* map) {
   for (int r = 0; r < map->roi.height; ++r) map->row_begin[r + 1] += map->row_begin[r];
 }
 
+// Squared Euclidean distance transform of the marked pixels of a w x h
+// grid (source[y * w + x] != 0), exact in integers: a distance along each
+// column, then per row the lower envelope of the parabolas (x - x')^2 +
+// g(x') (Felzenszwalb and Huttenlocher). kFar where no pixel is marked.
+// *out is resized to w * h. Scratch vectors are reused between calls.
+constexpr std::int64_t kFar = std::numeric_limits<std::int64_t>::max();
+
+struct EdtScratch {
+  std::vector<std::int64_t> column;      // w * h squared column distances
+  std::vector<int> v;                    // envelope parabola positions
+  std::vector<double> z;                 // envelope boundaries
+};
+
+void SquaredDistanceTransform(const std::vector<std::uint8_t>& source, int w, int h, EdtScratch* s,
+                              std::vector<std::int64_t>* out) {
+  std::vector<std::int64_t>& g = s->column;
+  g.assign(static_cast<std::size_t>(w) * h, kFar);
+  for (int x = 0; x < w; ++x) {
+    int last = -1;  // row of the nearest marked pixel above (or at) y
+    for (int y = 0; y < h; ++y) {
+      if (source[static_cast<std::size_t>(y) * w + x]) last = y;
+      if (last >= 0) g[static_cast<std::size_t>(y) * w + x] = static_cast<std::int64_t>(y - last) * (y - last);
+    }
+    last = -1;
+    for (int y = h - 1; y >= 0; --y) {
+      if (source[static_cast<std::size_t>(y) * w + x]) last = y;
+      if (last >= 0) {
+        const std::int64_t d = static_cast<std::int64_t>(last - y) * (last - y);
+        std::int64_t& cell = g[static_cast<std::size_t>(y) * w + x];
+        cell = std::min(cell, d);
+      }
+    }
+  }
+  out->assign(static_cast<std::size_t>(w) * h, kFar);
+  s->v.resize(static_cast<std::size_t>(w));
+  s->z.resize(static_cast<std::size_t>(w) + 1);
+  for (int y = 0; y < h; ++y) {
+    const std::int64_t* f = g.data() + static_cast<std::size_t>(y) * w;
+    std::int64_t* d = out->data() + static_cast<std::size_t>(y) * w;
+    int k = -1;
+    for (int q = 0; q < w; ++q) {
+      if (f[q] == kFar) continue;
+      const double fq = static_cast<double>(f[q]) + static_cast<double>(q) * q;
+      double sq = -std::numeric_limits<double>::infinity();
+      while (k >= 0) {
+        const int p = s->v[k];
+        sq = (fq - (static_cast<double>(f[p]) + static_cast<double>(p) * p)) / (2.0 * (q - p));
+        if (sq > s->z[k]) break;
+        --k;
+      }
+      if (k < 0) sq = -std::numeric_limits<double>::infinity();
+      ++k;
+      s->v[k] = q;
+      s->z[k] = sq;
+      s->z[k + 1] = std::numeric_limits<double>::infinity();
+    }
+    if (k < 0) continue;  // no marked pixel in any column reaching this row
+    for (int q = 0, j = 0; q < w; ++q) {
+      while (s->z[j + 1] < q) ++j;
+      const int p = s->v[j];
+      d[q] = static_cast<std::int64_t>(q - p) * (q - p) + f[p];
+    }
+  }
+}
+
 }  // namespace
 
 bool FeatureOptions::IsValid(std::string* why) const {
@@ -244,14 +309,16 @@ OrientedDistanceTransform OrientedDistanceTransform::ComputeFromPoints(
 
   // Bins feeding channel c: c - t .. c + t (cyclic), each once.
   const int span = std::min(2 * tolerance_bins + 1, bins);
-  cv::Mat1b source(roi.size());
-  cv::Mat1f distance;
+  const int w = roi.width;
+  std::vector<std::uint8_t> source(static_cast<std::size_t>(w) * h);
+  std::vector<std::int64_t> squared;
+  EdtScratch scratch;
   for (int c = 0; c < bins; ++c) {
-    source.setTo(255);  // distanceTransform measures the distance to zero pixels
+    std::fill(source.begin(), source.end(), std::uint8_t{0});
     bool any = false;
     for (int k = 0; k < span; ++k) {
       const int b = ((c - tolerance_bins + k) % bins + bins) % bins;
-      for (const cv::Point& q : by_bin[b]) source(q) = 0;
+      for (const cv::Point& q : by_bin[b]) source[static_cast<std::size_t>(q.y) * w + q.x] = 1;
       any = any || !by_bin[b].empty();
     }
     cv::Mat1f& channel = dt.channels_[c];
@@ -259,9 +326,15 @@ OrientedDistanceTransform OrientedDistanceTransform::ComputeFromPoints(
       channel.setTo(truncation);
       continue;
     }
-    // DIST_MASK_PRECISE with DIST_L2 is the exact Euclidean transform.
-    cv::distanceTransform(source, distance, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
-    cv::min(distance, truncation, channel);  // same size and type: writes into storage_
+    // The exact Euclidean transform: the square root (in single precision)
+    // of the least squared pixel distance, clamped to the truncation.
+    SquaredDistanceTransform(source, w, h, &scratch, &squared);
+    for (int y = 0; y < h; ++y) {
+      float* row = channel.ptr<float>(y);
+      const std::int64_t* sq = squared.data() + static_cast<std::size_t>(y) * w;
+      for (int x = 0; x < w; ++x)
+        row[x] = sq[x] == kFar ? truncation : std::min(std::sqrt(static_cast<float>(sq[x])), truncation);
+    }
   }
   // Every edge pixel is in at least its own bin's channel, so the
   // orientation-free DT is exactly the minimum over the channels.

@@ -253,6 +253,53 @@ TEST(OrientedDistanceTransform, EqualsBruteForce) {
   EXPECT_EQ(configs, 48);
 }
 
+// The transform's values are those of OpenCV's exact Euclidean transform
+// (DIST_L2, DIST_MASK_PRECISE) of the channel's points, clamped, to the bit:
+// thin and wide regions, empty rows and columns, one point, dense points.
+TEST(OrientedDistanceTransform, EqualsOpenCvsExactTransformToTheBit) {
+  std::mt19937 rng(testing::TestSeed());
+  const std::vector<cv::Size> sizes = {{1, 1}, {1, 40}, {57, 1}, {37, 53}, {120, 90}, {90, 200}, {300, 260}};
+  for (const cv::Size size : sizes) {
+    for (int density : {0, 1, 30, 300, 3000}) {
+      const cv::Rect roi(-7, 11, size.width, size.height);
+      std::vector<EdgePoint> pts;
+      const int n = density == 0 ? 1 : std::max(1, size.area() * density / 100000);
+      for (int i = 0; i < n; ++i) {
+        // Clustered in a band for some sizes so that whole rows and columns stay empty.
+        const int w = density == 30 ? std::max(1, size.width / 3) : size.width;
+        pts.push_back({static_cast<std::int16_t>(roi.x + static_cast<int>(rng() % w)),
+                       static_cast<std::int16_t>(roi.y + static_cast<int>(rng() % size.height)),
+                       static_cast<std::uint8_t>(rng() % 4), 0});
+      }
+      const float trunc = density == 3000 ? 2.5f : 1000.f;
+      const auto dt = OrientedDistanceTransform::Compute(EdgeMapFromPoints(pts, roi, 4), 1, trunc);
+      for (int c = 0; c < 4; ++c) {
+        cv::Mat1b source(size, 255);
+        bool any = false;
+        for (const EdgePoint& p : pts) {
+          const int d = std::abs(p.bin - c) % 4;
+          if (std::min(d, 4 - d) > 1) continue;
+          source(p.y - roi.y, p.x - roi.x) = 0;
+          any = true;
+        }
+        cv::Mat1f reference(size, trunc);
+        if (any) {
+          cv::Mat1f distance;
+          cv::distanceTransform(source, distance, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
+          cv::min(distance, trunc, reference);
+        }
+        int mismatches = 0;
+        for (int r = 0; r < size.height; ++r)
+          for (int col = 0; col < size.width; ++col)
+            if (dt.Channel(c)(r, col) != reference(r, col) && ++mismatches <= 3)
+              ADD_FAILURE() << "size " << size << " points " << n << " channel " << c << " pixel (" << col << ", "
+                            << r << "): " << dt.Channel(c)(r, col) << " against OpenCV's " << reference(r, col);
+        EXPECT_EQ(mismatches, 0);
+      }
+    }
+  }
+}
+
 TEST(OrientedDistanceTransform, ToleranceSpreadsToNeighbouringBinsCyclically) {
   // A single point of bin 0 with 8 bins and tolerance 1 enters channels 7, 0, 1.
   const cv::Rect roi(0, 0, 9, 9);
