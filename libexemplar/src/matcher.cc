@@ -9,6 +9,7 @@
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
+#include <utility>
 
 #include <opencv2/imgproc.hpp>
 #include <tbb/combinable.h>
@@ -27,6 +28,13 @@ std::string LevelName(int level, const char* what) {
 
 // log(1 + exp(a)) without overflow.
 double Softplus(double a) { return a > 30 ? a : std::log1p(std::exp(a)); }
+
+// The k-th largest of values (k >= 1), -infinity if there are fewer.
+double KthLargest(std::vector<double> values, int k) {
+  if (k < 1 || values.size() < static_cast<std::size_t>(k)) return -std::numeric_limits<double>::infinity();
+  std::nth_element(values.begin(), values.begin() + (k - 1), values.end(), std::greater<double>());
+  return values[static_cast<std::size_t>(k - 1)];
+}
 
 struct Traversal {
   const ExemplarTree& tree;
@@ -72,13 +80,7 @@ struct Traversal {
   // Raises local->floor to the K-th best of its leaves' best matches (or a
   // higher floor of another worker) and drops the matches below it.
   void RaiseFloor(Local* local) const {
-    const std::size_t k = static_cast<std::size_t>(options.max_leaf_matches);
-    if (local->leaf_best.size() >= k) {
-      std::vector<double> best = local->leaf_best;
-      std::nth_element(best.begin(), best.begin() + static_cast<std::ptrdiff_t>(k - 1), best.end(),
-                       std::greater<double>());
-      local->floor = std::max(local->floor, best[k - 1]);
-    }
+    local->floor = std::max(local->floor, KthLargest(local->leaf_best, options.max_leaf_matches));
     double shared = shared_floor.load(std::memory_order_relaxed);
     while (local->floor > shared && !shared_floor.compare_exchange_weak(shared, local->floor)) {
     }
@@ -480,13 +482,7 @@ std::vector<LeafMatch> MatchView(const ExemplarTree& tree, const ViewFeatures& v
     locals.combine_each([&](const Traversal::Local& l) {
       for (std::size_t i = 0; i < l.leaf_best.size(); ++i) best[i] = std::max(best[i], l.leaf_best[i]);
     });
-    const std::size_t k = static_cast<std::size_t>(options.max_leaf_matches);
-    double floor = t.shared_floor.load();
-    if (best.size() >= k) {
-      std::nth_element(best.begin(), best.begin() + static_cast<std::ptrdiff_t>(k - 1), best.end(),
-                       std::greater<double>());
-      floor = std::max(floor, best[k - 1]);
-    }
+    const double floor = std::max(t.shared_floor.load(), KthLargest(std::move(best), options.max_leaf_matches));
     locals.combine_each([&](Traversal::Local& l) {
       std::erase_if(l.matches, [floor](const LeafMatch& m) { return m.log_posterior < floor; });
     });
