@@ -79,15 +79,21 @@ std::vector<EdgePoint> BoxOutline(int x0, int y0, int x1, int y1) {
 constexpr int kBins = 8;
 constexpr float kTrunc = 30.f;
 
+// n points uniformly in rect with uniform bins.
+std::vector<EdgePoint> RandomPoints(int n, const cv::Rect& rect, std::mt19937* rng) {
+  std::vector<EdgePoint> out;
+  for (int i = 0; i < n; ++i) {
+    out.push_back({static_cast<std::int16_t>(rect.x + static_cast<int>((*rng)() % rect.width)),
+                   static_cast<std::int16_t>(rect.y + static_cast<int>((*rng)() % rect.height)),
+                   static_cast<std::uint8_t>((*rng)() % kBins), 0});
+  }
+  return out;
+}
+
 TEST(ChamferUni, MeanOfStridedLookups) {
   std::mt19937 rng(testing::TestSeed());
   const cv::Rect roi(10, 20, 80, 60);
-  std::vector<EdgePoint> scene;
-  for (int i = 0; i < 60; ++i) {
-    scene.push_back({static_cast<std::int16_t>(roi.x + rng() % roi.width),
-                     static_cast<std::int16_t>(roi.y + rng() % roi.height),
-                     static_cast<std::uint8_t>(rng() % kBins), 0});
-  }
+  const std::vector<EdgePoint> scene = RandomPoints(60, roi, &rng);
   const auto dt = OrientedDistanceTransform::Compute(EdgeMapFromPoints(scene, roi, kBins), 1, kTrunc);
   std::vector<EdgePoint> ex;
   for (int i = 0; i < 37; ++i) {
@@ -333,12 +339,7 @@ TEST(ExemplarDistanceTransform, RoiIsGrownBoundingBox) {
 TEST(ChamferTable, EqualsChamferUniToTheBit) {
   std::mt19937 rng(testing::TestSeed());
   const cv::Rect roi(30, 40, 90, 70);
-  std::vector<EdgePoint> scene;
-  for (int i = 0; i < 150; ++i) {
-    scene.push_back({static_cast<std::int16_t>(roi.x + rng() % roi.width),
-                     static_cast<std::int16_t>(roi.y + rng() % roi.height),
-                     static_cast<std::uint8_t>(rng() % kBins), 0});
-  }
+  const std::vector<EdgePoint> scene = RandomPoints(150, roi, &rng);
   const auto dt = OrientedDistanceTransform::Compute(EdgeMapFromPoints(scene, roi, kBins), 1, kTrunc);
   // Point sets of sizes around the unrolling widths, within [-35, 35] x [-45, 45].
   std::vector<std::vector<EdgePoint>> sets;
@@ -380,12 +381,7 @@ TEST(ChamferTable, EqualsChamferUniToTheBit) {
 TEST(ChamferBi, EveryReverseKernelGivesTheSameScoreToTheBit) {
   std::mt19937 rng(testing::TestSeed());
   const cv::Rect roi(20, 30, 120, 150);
-  std::vector<EdgePoint> scene_pts;
-  for (int i = 0; i < 500; ++i) {
-    scene_pts.push_back({static_cast<std::int16_t>(roi.x + rng() % roi.width),
-                         static_cast<std::int16_t>(roi.y + rng() % roi.height),
-                         static_cast<std::uint8_t>(rng() % kBins), 0});
-  }
+  const std::vector<EdgePoint> scene_pts = RandomPoints(500, roi, &rng);
   const EdgeMap scene = EdgeMapFromPoints(scene_pts, roi, kBins);
   int with_reverse = 0, ties = 0;
   for (int trial = 0; trial < 30; ++trial) {
@@ -418,12 +414,7 @@ TEST(ChamferBi, EveryReverseKernelGivesTheSameScoreToTheBit) {
 TEST(ChamferBiDirect, EqualsChamferBiWithTheExemplarsDtToTheBit) {
   std::mt19937 rng(testing::TestSeed());
   const cv::Rect roi(20, 30, 120, 150);
-  std::vector<EdgePoint> scene_pts;
-  for (int i = 0; i < 400; ++i) {
-    scene_pts.push_back({static_cast<std::int16_t>(roi.x + rng() % roi.width),
-                         static_cast<std::int16_t>(roi.y + rng() % roi.height),
-                         static_cast<std::uint8_t>(rng() % kBins), 0});
-  }
+  const std::vector<EdgePoint> scene_pts = RandomPoints(400, roi, &rng);
   const EdgeMap scene = EdgeMapFromPoints(scene_pts, roi, kBins);
   const auto scene_dt = OrientedDistanceTransform::Compute(scene, 1, kTrunc);
   int compared = 0, with_reverse = 0;
