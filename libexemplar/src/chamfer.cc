@@ -44,10 +44,15 @@ __attribute__((target("avx512f"))) inline __m512d HalfToDouble(__m512 v, int hal
   return _mm512_maskz_cvtps_pd(0xff, _mm256_castpd_ps(bits));
 }
 
+__attribute__((target("avx512f"))) inline __m256i LowHalf(__m512i v) {
+  return _mm512_maskz_extracti64x4_epi64(0xf, v, 0);
+}
+
 // The reverse term of ChamferBi over the scene points [begin, end) (whole
 // rows of the exemplar DT's roi): 16 points at a time, their coordinates and
-// bins gathered from the 6-byte EdgePoints, the points outside [x_begin,
-// x_end) masked off. dt points at the exemplar DT's values, with the roi's
+// bins loaded from the 6-byte EdgePoints (48 16-bit words, sorted into x, y
+// and bin by two permutes each), the points outside [x_begin, x_end) masked
+// off. dt points at the exemplar DT's values, with the roi's
 // origin at (ox, oy) in the scene and w x h pixels per channel.
 struct ReverseSums {
   double sum = 0;
@@ -55,16 +60,19 @@ struct ReverseSums {
   bool bad_bin = false;
 };
 
-__attribute__((target("avx512f"))) ReverseSums ReverseAvx512(const EdgePoint* begin, const EdgePoint* end,
+__attribute__((target("avx512f,avx512bw"))) ReverseSums ReverseAvx512(const EdgePoint* begin, const EdgePoint* end,
                                                              int x_begin, int x_end, int ox, int oy, const float* dt,
                                                              int w, int h, int bins, float crop_px) {
   static_assert(sizeof(EdgePoint) == 6 && offsetof(EdgePoint, y) == 2 && offsetof(EdgePoint, bin) == 4);
   constexpr __mmask16 kAll = 0xffff;  // the masked forms, see HalfToDouble
-  const char* bytes = reinterpret_cast<const char*>(begin);
+  const std::int16_t* words = reinterpret_cast<const std::int16_t*>(begin);
   const std::size_t n = static_cast<std::size_t>(end - begin);
-  const __m512i lane6 = _mm512_mullo_epi32(_mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0),
-                                           _mm512_set1_epi32(6));
-  const __m512i zero_i = _mm512_setzero_si512();
+  // Word k of the 16 selected: 3 k + field of the 48 words in two registers (index bit 5 = the second).
+  alignas(64) std::int16_t pick[3][32] = {};
+  for (int f = 0; f < 3; ++f)
+    for (int k = 0; k < 16; ++k) pick[f][k] = static_cast<std::int16_t>(3 * k + f);
+  const __m512i pick_x = _mm512_load_si512(pick[0]), pick_y = _mm512_load_si512(pick[1]);
+  const __m512i pick_bin = _mm512_load_si512(pick[2]);
   const __m512 zero = _mm512_setzero_ps();
   const __m512i vxb = _mm512_set1_epi32(x_begin), vxe = _mm512_set1_epi32(x_end);
   const __m512i vox = _mm512_set1_epi32(ox), voy = _mm512_set1_epi32(oy), vw = _mm512_set1_epi32(w);
@@ -78,13 +86,17 @@ __attribute__((target("avx512f"))) ReverseSums ReverseAvx512(const EdgePoint* be
   for (std::size_t i = 0; i < n; i += 16) {
     const std::size_t left = n - i;
     const __mmask16 valid = left >= 16 ? static_cast<__mmask16>(0xffff) : static_cast<__mmask16>((1u << left) - 1u);
-    const __m512i at = _mm512_add_epi32(_mm512_set1_epi32(static_cast<int>(6 * i)), lane6);
-    // Bytes 0-3 of each point: x | y << 16; bytes 2-5: y | bin << 16 | reserved << 24.
-    const __m512i xy = _mm512_mask_i32gather_epi32(zero_i, valid, at, bytes, 1);
-    const __m512i yb = _mm512_mask_i32gather_epi32(zero_i, valid, _mm512_add_epi32(at, _mm512_set1_epi32(2)), bytes, 1);
-    const __m512i x = _mm512_maskz_srai_epi32(kAll, _mm512_maskz_slli_epi32(kAll, xy, 16), 16);
-    const __m512i y = _mm512_maskz_srai_epi32(kAll, xy, 16);
-    const __m512i bin = _mm512_and_si512(_mm512_maskz_srli_epi32(kAll, yb, 16), _mm512_set1_epi32(0xff));
+    const std::size_t used = 3 * std::min<std::size_t>(left, 16);  // words of the valid points
+    const auto first = static_cast<__mmask32>(used >= 32 ? 0xffffffffu : (1u << used) - 1u);
+    const auto second = static_cast<__mmask32>(used > 32 ? (1u << (used - 32)) - 1u : 0u);
+    const __m512i lo = _mm512_maskz_loadu_epi16(first, words + 3 * i);
+    const __m512i hi = _mm512_maskz_loadu_epi16(second, words + 3 * i + 32);
+    const __m512i x = _mm512_maskz_cvtepi16_epi32(kAll, LowHalf(_mm512_permutex2var_epi16(lo, pick_x, hi)));
+    const __m512i y = _mm512_maskz_cvtepi16_epi32(kAll, LowHalf(_mm512_permutex2var_epi16(lo, pick_y, hi)));
+    // The bin word is bin | reserved << 8.
+    const __m512i bin = _mm512_and_si512(
+        _mm512_maskz_cvtepu16_epi32(kAll, LowHalf(_mm512_permutex2var_epi16(lo, pick_bin, hi))),
+        _mm512_set1_epi32(0xff));
     const __mmask16 in_x = _mm512_mask_cmpge_epi32_mask(valid, x, vxb) & _mm512_cmplt_epi32_mask(x, vxe);
     if (!in_x) continue;
     const __m512i cx = _mm512_sub_epi32(x, vox), cy = _mm512_sub_epi32(y, voy);
@@ -116,7 +128,7 @@ bool GatherKernelAvailable(GatherKernel kernel) {
       return true;
     case GatherKernel::kAvx512:
 #ifdef MVPOSE_X86_GATHER
-      return __builtin_cpu_supports("avx512f");
+      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
 #else
       return false;
 #endif
