@@ -50,19 +50,20 @@ __attribute__((target("avx512f"))) inline __m256i LowHalf(__m512i v) {
 
 // The reverse term of ChamferBi over the scene points [begin, end) (whole
 // rows of the exemplar DT's roi): 16 points at a time, their coordinates and
-// bins loaded from the 6-byte EdgePoints (48 16-bit words, sorted into x, y
-// and bin by two permutes each), the points outside [x_begin, x_end) masked
-// off. dt points at the exemplar DT's values, with the roi's
-// origin at (ox, oy) in the scene and w x h pixels per channel.
+// bins loaded from the 6-byte EdgePoints (48 16-bit words in two registers,
+// sorted into x, y and bin by one two-register permute each), the points
+// outside [x_begin, x_end) masked off. dt points at the exemplar DT's values,
+// with the roi's origin at (ox, oy) in the scene and w x h pixels per channel.
 struct ReverseSums {
   double sum = 0;
   int count = 0;
   bool bad_bin = false;
 };
 
-__attribute__((target("avx512f,avx512bw"))) ReverseSums ReverseAvx512(const EdgePoint* begin, const EdgePoint* end,
-                                                             int x_begin, int x_end, int ox, int oy, const float* dt,
-                                                             int w, int h, int bins, float crop_px) {
+__attribute__((target("avx512f,avx512bw"))) ReverseSums ReverseAvx512(const EdgePoint* begin,
+                                                                       const EdgePoint* end, int x_begin, int x_end,
+                                                                       int ox, int oy, const float* dt, int w, int h,
+                                                                       int bins, float crop_px) {
   static_assert(sizeof(EdgePoint) == 6 && offsetof(EdgePoint, y) == 2 && offsetof(EdgePoint, bin) == 4);
   constexpr __mmask16 kAll = 0xffff;  // the masked forms, see HalfToDouble
   const std::int16_t* words = reinterpret_cast<const std::int16_t*>(begin);
