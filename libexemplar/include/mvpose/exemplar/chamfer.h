@@ -19,8 +19,8 @@ float ChamferUni(std::span<const EdgePoint> points, int stride, int loc_x, int l
                  const OrientedDistanceTransform& dt);
 
 // How ChamferBi computes its reverse term: a scalar loop over the scene
-// points of each row, or 16 points at a time by AVX-512 gathers (where the
-// CPU has them). Both give the same score to the bit: DT values are 0,
+// points of each row, or 16 points at a time with AVX-512 (F and BW, where
+// the CPU has them; the DT values by gathers). Both give the same score to the bit: DT values are 0,
 // Euclidean pixel distances (>= 1) or the truncation, so their double sums
 // are exact in any order. BestGatherKernel(): AVX-512 where available,
 // unless the environment variable MVPOSE_GATHER=scalar asks for the loop.
