@@ -21,6 +21,60 @@ void CheckDt(const OrientedDistanceTransform& dt, const char* what) {
   if (dt.empty()) throw std::invalid_argument(std::string(what) + " is empty");
 }
 
+// The running sums of a reverse term (E3).
+struct ReverseSums {
+  double sum = 0;
+  int count = 0;
+  bool bad_bin = false;
+};
+
+// The score from the forward term and the reverse sums; throws (naming
+// `who`) if a scene point had a bin >= bins.
+BiChamferScore FinishScore(float forward, const ReverseSums& r, const char* who) {
+  if (r.bad_bin) throw std::invalid_argument(std::string(who) + ": scene.points has a bin >= bins");
+  BiChamferScore score;
+  score.forward = forward;
+  score.reverse_points = r.count;
+  score.reverse = r.count > 0 ? static_cast<float>(r.sum / r.count) : 0.f;
+  return score;
+}
+
+// The scene pixels an exemplar DT's roi covers when placed at loc: columns
+// [x_begin, x_end), rows [y_begin, y_end) clipped to the scene's rows.
+struct SceneBox {
+  int x_begin, x_end, y_begin, y_end;
+};
+
+// Checks scene.row_begin against the roi and the points (throws naming
+// `who`) and returns the box of `roi` placed at loc in the scene.
+SceneBox BoxInScene(const cv::Rect& roi, int loc_x, int loc_y, const EdgeMap& scene, const char* who) {
+  if (scene.row_begin.size() != static_cast<std::size_t>(scene.roi.height) + 1 ||
+      scene.row_begin.back() != static_cast<int>(scene.points.size()) || scene.row_begin.front() != 0) {
+    throw std::invalid_argument(std::string(who) + ": scene.row_begin does not match scene.roi and scene.points");
+  }
+  SceneBox b;
+  b.x_begin = roi.x + loc_x;
+  b.x_end = b.x_begin + roi.width;
+  b.y_begin = std::max(roi.y + loc_y, scene.roi.y);
+  b.y_end = std::max(b.y_begin, std::min(roi.y + loc_y + roi.height, scene.roi.y + scene.roi.height));
+  return b;
+}
+
+// Calls visit(point, y) for the scene points inside the box, row by row
+// (points of a row are sorted by x); throws (naming `who`) for a row index
+// that is not monotonic.
+template <typename Visit>
+void ForEachPointInBox(const EdgeMap& scene, const SceneBox& box, const char* who, Visit&& visit) {
+  const EdgePoint* points = scene.points.data();
+  for (int y = box.y_begin; y < box.y_end; ++y) {
+    const int b = scene.row_begin[y - scene.roi.y], e = scene.row_begin[y - scene.roi.y + 1];
+    if (b > e) throw std::invalid_argument(std::string(who) + ": scene.row_begin is not monotonic");
+    const EdgePoint* it =
+        std::lower_bound(points + b, points + e, box.x_begin, [](const EdgePoint& p, int x) { return p.x < x; });
+    for (; it != points + e && it->x < box.x_end; ++it) visit(*it, y);
+  }
+}
+
 // Sum of data[base + off[i]], i < n, as doubles (exact, see ChamferTable).
 double SumAtOffsets(const float* data, std::int32_t base, const std::int32_t* off, std::size_t n) {
   double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
@@ -54,12 +108,6 @@ __attribute__((target("avx512f"))) inline __m256i LowHalf(__m512i v) {
 // sorted into x, y and bin by one two-register permute each), the points
 // outside [x_begin, x_end) masked off. dt points at the exemplar DT's values,
 // with the roi's origin at (ox, oy) in the scene and w x h pixels per channel.
-struct ReverseSums {
-  double sum = 0;
-  int count = 0;
-  bool bad_bin = false;
-};
-
 __attribute__((target("avx512f,avx512bw"))) ReverseSums ReverseAvx512(const EdgePoint* begin,
                                                                        const EdgePoint* end, int x_begin, int x_end,
                                                                        int ox, int oy, const float* dt, int w, int h,
@@ -68,12 +116,14 @@ __attribute__((target("avx512f,avx512bw"))) ReverseSums ReverseAvx512(const Edge
   constexpr __mmask16 kAll = 0xffff;  // the masked forms, see HalfToDouble
   const std::int16_t* words = reinterpret_cast<const std::int16_t*>(begin);
   const std::size_t n = static_cast<std::size_t>(end - begin);
-  // Word k of the 16 selected: 3 k + field of the 48 words in two registers (index bit 5 = the second).
-  alignas(64) std::int16_t pick[3][32] = {};
-  for (int f = 0; f < 3; ++f)
-    for (int k = 0; k < 16; ++k) pick[f][k] = static_cast<std::int16_t>(3 * k + f);
-  const __m512i pick_x = _mm512_load_si512(pick[0]), pick_y = _mm512_load_si512(pick[1]);
-  const __m512i pick_bin = _mm512_load_si512(pick[2]);
+  // Word k of the 16 selected: word 3 k + field of the 48 in two registers
+  // (index bit 5 selects the second); x, y, bin.
+  alignas(64) static constexpr std::int16_t kPick[3][32] = {
+      {0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 42, 45, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0},
+      {1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 34, 37, 40, 43, 46, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0},
+      {2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 32, 35, 38, 41, 44, 47, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0}};
+  const __m512i pick_x = _mm512_load_si512(kPick[0]), pick_y = _mm512_load_si512(kPick[1]);
+  const __m512i pick_bin = _mm512_load_si512(kPick[2]);
   const __m512 zero = _mm512_setzero_ps();
   const __m512i vxb = _mm512_set1_epi32(x_begin), vxe = _mm512_set1_epi32(x_end);
   const __m512i vox = _mm512_set1_epi32(ox), voy = _mm512_set1_epi32(oy), vw = _mm512_set1_epi32(w);
@@ -127,12 +177,14 @@ bool GatherKernelAvailable(GatherKernel kernel) {
   switch (kernel) {
     case GatherKernel::kScalar:
       return true;
-    case GatherKernel::kAvx512:
+    case GatherKernel::kAvx512: {
 #ifdef MVPOSE_X86_GATHER
-      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
+      static const bool available = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
+      return available;
 #else
       return false;
 #endif
+    }
   }
   return false;
 }
@@ -315,65 +367,36 @@ BiChamferScore ChamferBi(float forward, const OrientedDistanceTransform& exempla
   if (!(crop_px >= 0) || !(crop_px < exemplar_dt.truncation())) {
     throw std::invalid_argument("ChamferBi: crop_px must be in [0, exemplar_dt.truncation())");
   }
-  if (scene.row_begin.size() != static_cast<std::size_t>(scene.roi.height) + 1 ||
-      scene.row_begin.back() != static_cast<int>(scene.points.size()) ||
-      scene.row_begin.front() != 0) {
-    throw std::invalid_argument("ChamferBi: scene.row_begin does not match scene.roi and scene.points");
-  }
-
-  BiChamferScore score;
-  score.forward = forward;
-
   // Reverse term: scene points inside the exemplar DT's roi placed at loc.
   const cv::Rect& er = exemplar_dt.roi();
-  const int x_begin = er.x + loc_x;
-  const int x_end = x_begin + er.width;
-  const int y_begin = std::max(er.y + loc_y, scene.roi.y);
-  int y_end = std::min(er.y + loc_y + er.height, scene.roi.y + scene.roi.height);
-  const int last_bin = exemplar_dt.bins() - 1;
-  double sum = 0;
-  int count = 0;
-  bool bad_bin = false;
+  const SceneBox box = BoxInScene(er, loc_x, loc_y, scene, "ChamferBi");
 #ifdef MVPOSE_X86_GATHER
-  if (kernel == GatherKernel::kAvx512 && y_begin < y_end) {
+  if (kernel == GatherKernel::kAvx512 && box.y_begin < box.y_end) {
     if (!GatherKernelAvailable(kernel)) throw std::invalid_argument("ChamferBi: this CPU has no AVX-512");
     // All rows at once (the same points and sum as the loop below).
-    for (int y = y_begin; y < y_end; ++y)
+    for (int y = box.y_begin; y < box.y_end; ++y)
       if (scene.row_begin[y - scene.roi.y] > scene.row_begin[y - scene.roi.y + 1])
         throw std::invalid_argument("ChamferBi: scene.row_begin is not monotonic");
-    const EdgePoint* row = scene.points.data();
-    const ReverseSums r = ReverseAvx512(row + scene.row_begin[y_begin - scene.roi.y],
-                                        row + scene.row_begin[y_end - scene.roi.y], x_begin, x_end,
+    const EdgePoint* points = scene.points.data();
+    const ReverseSums r = ReverseAvx512(points + scene.row_begin[box.y_begin - scene.roi.y],
+                                        points + scene.row_begin[box.y_end - scene.roi.y], box.x_begin, box.x_end,
                                         er.x + loc_x, er.y + loc_y, exemplar_dt.Data(), er.width, er.height,
                                         exemplar_dt.bins(), crop_px);
-    sum = r.sum;
-    count = r.count;
-    bad_bin = r.bad_bin;
-    y_end = y_begin;  // done
+    return FinishScore(forward, r, "ChamferBi");
   }
+#else
+  (void)kernel;
 #endif
-  for (int y = y_begin; y < y_end; ++y) {
-    const int r = y - scene.roi.y;
-    const int b = scene.row_begin[r];
-    const int e = scene.row_begin[r + 1];
-    if (b > e) throw std::invalid_argument("ChamferBi: scene.row_begin is not monotonic");
-    const EdgePoint* row = scene.points.data();
-    // Points of a row are sorted by x.
-    const EdgePoint* it = std::lower_bound(row + b, row + e, x_begin,
-                                           [](const EdgePoint& p, int x) { return p.x < x; });
-    for (; it != row + e && it->x < x_end; ++it) {
-      const int ex = it->x - loc_x;
-      const int ey = y - loc_y;
-      if (exemplar_dt.AtAny(ex, ey) > crop_px) continue;
-      bad_bin |= it->bin > last_bin;
-      sum += exemplar_dt.At(ex, ey, std::min<int>(it->bin, last_bin));
-      ++count;
-    }
-  }
-  if (bad_bin) throw std::invalid_argument("ChamferBi: scene.points has a bin >= bins");
-  score.reverse_points = count;
-  score.reverse = count > 0 ? static_cast<float>(sum / count) : 0.f;
-  return score;
+  const int last_bin = exemplar_dt.bins() - 1;
+  ReverseSums r;
+  ForEachPointInBox(scene, box, "ChamferBi", [&](const EdgePoint& p, int y) {
+    const int ex = p.x - loc_x, ey = y - loc_y;
+    if (exemplar_dt.AtAny(ex, ey) > crop_px) return;
+    r.bad_bin |= p.bin > last_bin;
+    r.sum += exemplar_dt.At(ex, ey, std::min<int>(p.bin, last_bin));
+    ++r.count;
+  });
+  return FinishScore(forward, r, "ChamferBi");
 }
 
 BiChamferScore ChamferBiDirect(std::span<const EdgePoint> exemplar, int loc_x, int loc_y, const EdgeMap& scene,
@@ -390,10 +413,6 @@ BiChamferScore ChamferBiDirect(std::span<const EdgePoint> exemplar, int loc_x, i
     throw std::invalid_argument("ChamferBiDirect: truncation must be finite and > 0");
   if (!(crop_px >= 0) || !(crop_px < truncation))
     throw std::invalid_argument("ChamferBiDirect: crop_px must be in [0, truncation)");
-  if (scene.row_begin.size() != static_cast<std::size_t>(scene.roi.height) + 1 ||
-      scene.row_begin.back() != static_cast<int>(scene.points.size()) || scene.row_begin.front() != 0) {
-    throw std::invalid_argument("ChamferBiDirect: scene.row_begin does not match scene.roi and scene.points");
-  }
   // The exemplar's points by bin, as columns.
   std::vector<int> start(static_cast<std::size_t>(bins) + 1, 0);
   for (const EdgePoint& p : exemplar) {
@@ -414,50 +433,35 @@ BiChamferScore ChamferBiDirect(std::span<const EdgePoint> exemplar, int loc_x, i
   const cv::Rect box = PointBounds(exemplar);
   const cv::Rect er(box.x - margin, box.y - margin, box.width + 2 * margin, box.height + 2 * margin);
 
-  BiChamferScore score;
-  score.forward = ChamferUni(exemplar, 1, loc_x, loc_y, scene_dt);
-  const int x_begin = er.x + loc_x, x_end = x_begin + er.width;
-  const int y_begin = std::max(er.y + loc_y, scene.roi.y);
-  const int y_end = std::min(er.y + loc_y + er.height, scene.roi.y + scene.roi.height);
+  const SceneBox scene_box = BoxInScene(er, loc_x, loc_y, scene, "ChamferBiDirect");
   constexpr int kNone = std::numeric_limits<int>::max();
   std::vector<int> least(static_cast<std::size_t>(bins));  // least squared distance per bin
   // The transform's value from a least squared distance (exact below 2^24).
   const auto value = [truncation](int d2) {
     return d2 == kNone ? truncation : std::min(std::sqrt(static_cast<float>(d2)), truncation);
   };
-  double sum = 0;
-  int count = 0;
-  bool bad_bin = false;
-  for (int y = y_begin; y < y_end; ++y) {
-    const int r = y - scene.roi.y;
-    const EdgePoint* row = scene.points.data();
-    const EdgePoint* it = std::lower_bound(row + scene.row_begin[r], row + scene.row_begin[r + 1], x_begin,
-                                           [](const EdgePoint& p, int x) { return p.x < x; });
-    for (; it != row + scene.row_begin[r + 1] && it->x < x_end; ++it) {
-      const int ex = it->x - loc_x, ey = y - loc_y;
-      int any = kNone;
-      for (int b = 0; b < bins; ++b) {
-        int m = kNone;
-        for (int k = start[b]; k < start[b + 1]; ++k) {
-          const int dx = xs[k] - ex, dy = ys[k] - ey;
-          m = std::min(m, dx * dx + dy * dy);
-        }
-        least[b] = m;
-        any = std::min(any, m);
-      }
-      if (value(any) > crop_px) continue;
-      bad_bin |= it->bin >= bins;
-      const int c = std::min<int>(it->bin, bins - 1);
+  ReverseSums r;
+  ForEachPointInBox(scene, scene_box, "ChamferBiDirect", [&](const EdgePoint& p, int y) {
+    const int ex = p.x - loc_x, ey = y - loc_y;
+    int any = kNone;
+    for (int b = 0; b < bins; ++b) {
       int m = kNone;
-      for (int k = 0; k < span; ++k) m = std::min(m, least[((c - orientation_tolerance_bins + k) % bins + bins) % bins]);
-      sum += value(m);
-      ++count;
+      for (int k = start[b]; k < start[b + 1]; ++k) {
+        const int dx = xs[k] - ex, dy = ys[k] - ey;
+        m = std::min(m, dx * dx + dy * dy);
+      }
+      least[b] = m;
+      any = std::min(any, m);
     }
-  }
-  if (bad_bin) throw std::invalid_argument("ChamferBiDirect: scene.points has a bin >= bins");
-  score.reverse_points = count;
-  score.reverse = count > 0 ? static_cast<float>(sum / count) : 0.f;
-  return score;
+    if (value(any) > crop_px) return;
+    r.bad_bin |= p.bin >= bins;
+    const int c = std::min<int>(p.bin, bins - 1);
+    int m = kNone;
+    for (int k = 0; k < span; ++k) m = std::min(m, least[((c - orientation_tolerance_bins + k) % bins + bins) % bins]);
+    r.sum += value(m);
+    ++r.count;
+  });
+  return FinishScore(ChamferUni(exemplar, 1, loc_x, loc_y, scene_dt), r, "ChamferBiDirect");
 }
 
 float ChamferBetween(std::span<const EdgePoint> a, const OrientedDistanceTransform& dt_a,

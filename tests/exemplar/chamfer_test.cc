@@ -378,11 +378,12 @@ TEST(ChamferTable, EqualsChamferUniToTheBit) {
   }
 }
 
-TEST(ChamferBi, EveryReverseKernelGivesTheSameScoreToTheBit) {
+TEST(ChamferBi, EveryReverseKernelEqualsTheDirectReverseTermToTheBit) {
   std::mt19937 rng(testing::TestSeed());
   const cv::Rect roi(20, 30, 120, 150);
   const std::vector<EdgePoint> scene_pts = RandomPoints(500, roi, &rng);
   const EdgeMap scene = EdgeMapFromPoints(scene_pts, roi, kBins);
+  const auto scene_dt = OrientedDistanceTransform::Compute(scene, 1, kTrunc);
   int with_reverse = 0, ties = 0;
   for (int trial = 0; trial < 30; ++trial) {
     std::vector<EdgePoint> ex;
@@ -398,12 +399,17 @@ TEST(ChamferBi, EveryReverseKernelGivesTheSameScoreToTheBit) {
       // Crops at distances that occur (5 = |(3, 4)|): points exactly at the crop are in.
       const float crop = k % 2 ? 5.f : 10.f;
       for (const EdgePoint& q : scene.points) ties += ex_dt.AtAny(q.x - x, q.y - y) == crop;
-      const BiChamferScore scalar = ChamferBi(1.f, ex_dt, x, y, scene, crop, GatherKernel::kScalar);
-      with_reverse += scalar.reverse_points > 0;
-      if (!GatherKernelAvailable(GatherKernel::kAvx512)) continue;
-      const BiChamferScore wide = ChamferBi(1.f, ex_dt, x, y, scene, crop, GatherKernel::kAvx512);
-      ASSERT_EQ(wide.reverse, scalar.reverse) << "trial " << trial << " at " << x << "," << y;
-      ASSERT_EQ(wide.reverse_points, scalar.reverse_points) << "trial " << trial << " at " << x << "," << y;
+      // The reference: the reverse term from the exemplar's points directly.
+      const BiChamferScore direct = ChamferBiDirect(ex, x, y, scene, scene_dt, 1, kTrunc, 10, crop);
+      with_reverse += direct.reverse_points > 0;
+      for (GatherKernel kernel : {GatherKernel::kScalar, GatherKernel::kAvx512}) {
+        if (!GatherKernelAvailable(kernel)) continue;
+        const BiChamferScore got = ChamferBi(1.f, ex_dt, x, y, scene, crop, kernel);
+        ASSERT_EQ(got.reverse, direct.reverse)
+            << GatherKernelName(kernel) << " trial " << trial << " at " << x << "," << y;
+        ASSERT_EQ(got.reverse_points, direct.reverse_points)
+            << GatherKernelName(kernel) << " trial " << trial << " at " << x << "," << y;
+      }
     }
   }
   EXPECT_GT(with_reverse, 300);
@@ -502,6 +508,15 @@ TEST(Chamfer, BadInputThrows) {
   ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 0, 0, scene, scene_dt, 1, kTrunc, 10, kTrunc); }, "crop_px");
   ExpectThrowsMentioning([&] { ChamferBiDirect(bad_bin, 0, 0, scene, scene_dt, 1, kTrunc, 10); }, "bin");
   ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 0, 0, broken, scene_dt, 1, kTrunc, 10); }, "row_begin");
+  // A row index that runs backwards inside the box (both ends still right).
+  EdgeMap backwards = EdgeMapFromPoints({{5, 5, 0, 0}, {6, 6, 0, 0}, {7, 7, 0, 0}}, cv::Rect(0, 0, 20, 20), kBins);
+  backwards.row_begin[6] = 3;
+  backwards.row_begin[7] = 1;
+  for (GatherKernel k : {GatherKernel::kScalar, GatherKernel::kAvx512}) {
+    if (!GatherKernelAvailable(k)) continue;
+    ExpectThrowsMentioning([&] { ChamferBi(0.f, ex_dt, 5, 5, backwards, 5.f, k); }, "monotonic");
+  }
+  ExpectThrowsMentioning([&] { ChamferBiDirect(ex, 5, 5, backwards, scene_dt, 1, kTrunc, 10); }, "monotonic");
 
   const auto dt4 = ExemplarDistanceTransform(origin, 4, 1, kTrunc, 10);
   ExpectThrowsMentioning([&] { ChamferBetween(ex, ex_dt, ex, dt4); }, "bins");
